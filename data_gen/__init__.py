@@ -1,0 +1,1 @@
+"""Data generation for p2v_jax: layouts and MuJoCo navigation rollouts."""

@@ -1,0 +1,91 @@
+"""The learned graph: padded adjacency as a pytree, plus scipy views of it.
+
+Node i's out-edges are `idx[i, :]` where `mask[i, :]`; `cost[i, k]` is the
+learned step cost (the local-metric score, floored at `min_cost`). Padded
+slots point at i itself with mask False, so gathers never go out of range.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+from flax import struct
+import jax
+import jax.numpy as jnp
+
+
+@struct.dataclass
+class Graph:
+  idx: jax.Array    # int32 [N, K]
+  cost: jax.Array   # float32 [N, K]
+  mask: jax.Array   # bool [N, K]
+
+  @property
+  def num_nodes(self) -> int:
+    return int(self.idx.shape[0])
+
+
+def from_neighbors(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
+                   min_cost: float = 0.05) -> Graph:
+  """Graph from `neighbors.search_neighbors` output (host arrays)."""
+  cost = np.where(valid, np.maximum(score, min_cost), np.inf)
+  return Graph(idx=jnp.asarray(idx, jnp.int32),
+               cost=jnp.asarray(cost, jnp.float32),
+               mask=jnp.asarray(valid, bool))
+
+
+def edge_list(graph: Graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(src, dst, cost) of the valid edges, host arrays of length E."""
+  idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
+  src = np.repeat(np.arange(idx.shape[0]), idx.shape[1]).reshape(idx.shape)
+  return src[mask], idx[mask], cost[mask]
+
+
+def to_csr(graph: Graph, weights: str = "hops") -> scipy.sparse.csr_matrix:
+  """Directed adjacency for scipy; weights 'hops' (1 per edge) or 'cost'."""
+  src, dst, cost = edge_list(graph)
+  if weights == "hops":
+    data = np.ones(len(src), np.float64)
+  elif weights == "cost":
+    data = cost.astype(np.float64)
+  else:
+    raise ValueError(f"weights must be 'hops' or 'cost', got {weights!r}")
+  n = graph.num_nodes
+  return scipy.sparse.csr_matrix((data, (src, dst)), shape=(n, n))
+
+
+def summary(graph: Graph, traj_id: np.ndarray) -> dict[str, float | int]:
+  """Nodes, edges, components and cross-trajectory edges of the graph."""
+  src, dst, _ = edge_list(graph)
+  csr = to_csr(graph)
+  weak, _ = scipy.sparse.csgraph.connected_components(
+      csr, directed=True, connection="weak")
+  strong, labels = scipy.sparse.csgraph.connected_components(
+      csr, directed=True, connection="strong")
+  largest = np.bincount(labels).max() if len(labels) else 0
+  degree = np.bincount(src, minlength=graph.num_nodes)
+  return {
+      "nodes": graph.num_nodes,
+      "edges": int(len(src)),
+      "components": int(weak),
+      "strong_components": int(strong),
+      "largest_strong_component_fraction": float(largest / graph.num_nodes),
+      "out_of_traj_edges": int(np.sum(traj_id[src] != traj_id[dst])),
+      "mean_degree": float(degree.mean()),
+      "max_degree_fraction": float(np.mean(degree == graph.idx.shape[1])),
+  }
+
+
+def hop_distances(graph: Graph, sources: np.ndarray) -> np.ndarray:
+  """Fewest hops from each source to every node (BFS): float [S, N], inf if
+  unreachable."""
+  return scipy.sparse.csgraph.shortest_path(
+      to_csr(graph), directed=True, unweighted=True,
+      indices=np.asarray(sources))
+
+
+def dijkstra_costs(graph: Graph, sources: np.ndarray) -> np.ndarray:
+  """Least learned cost from each source to every node: float [S, N]."""
+  return scipy.sparse.csgraph.dijkstra(
+      to_csr(graph, "cost"), directed=True, indices=np.asarray(sources))

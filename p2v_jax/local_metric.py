@@ -1,0 +1,236 @@
+"""The contrastive local metric f(x, x') (paper §4.1, Alg. 1).
+
+Per-example losses, batched with `vmap` at the call site; a jitted chunk of
+train steps (`lax.scan` inside, state donated); held-out accuracy per class.
+A smaller score means closer: ~0 same frame, ~k/K k steps apart, ~2 far.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx, struct
+
+from p2v_jax.data import pairs as pairs_lib
+from p2v_jax.nets import Network
+
+LOSS_TYPES = ("smooth_l1", "l2", "nce")
+
+
+def smooth_l1_loss(score: jax.Array, label: jax.Array) -> jax.Array:
+  """Regression loss for one pair; score and label are scalars."""
+  if score.ndim != 0 or label.ndim != 0:
+    raise ValueError(f"expected scalars, got {score.shape}, {label.shape}")
+  err = jnp.abs(score - label)
+  return jnp.where(err < 1.0, 0.5 * err**2, err - 0.5)
+
+
+def l2_loss(score: jax.Array, label: jax.Array) -> jax.Array:
+  if score.ndim != 0 or label.ndim != 0:
+    raise ValueError(f"expected scalars, got {score.shape}, {label.shape}")
+  return 0.5 * (score - label) ** 2
+
+
+def nce_loss(logit: jax.Array, label: jax.Array) -> jax.Array:
+  """Binary NCE for one pair: near (label < 2) against negatives (label 2)."""
+  if logit.ndim != 0 or label.ndim != 0:
+    raise ValueError(f"expected scalars, got {logit.shape}, {label.shape}")
+  near = (label < pairs_lib.FAR_LABEL - 0.5).astype(logit.dtype)
+  return optax.sigmoid_binary_cross_entropy(logit, near)
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalMetric:
+  """A local-metric network plus its loss type; all methods are pure.
+
+  For `nce` the network outputs a logit of "near" and the score is
+  2 * sigmoid(-logit), so scores live on the same 0..2 scale in all modes.
+  """
+
+  net: Network
+  loss_type: str = "smooth_l1"
+
+  def __post_init__(self):
+    if self.loss_type not in LOSS_TYPES:
+      raise ValueError(f"loss_type must be one of {LOSS_TYPES}, got "
+                       f"{self.loss_type!r}")
+
+  def _to_score(self, raw: jax.Array) -> jax.Array:
+    if self.loss_type == "nce":
+      return 2.0 * jax.nn.sigmoid(-raw)
+    return raw
+
+  def raw(self, params, obs_a: jax.Array, obs_b: jax.Array) -> jax.Array:
+    return self.net.bind(params)(obs_a, obs_b)
+
+  def scores(self, params, obs_a: jax.Array, obs_b: jax.Array) -> jax.Array:
+    """[B, ...] x [B, ...] -> [B] scores."""
+    return self._to_score(self.raw(params, obs_a, obs_b))
+
+  def encode(self, params, obs: jax.Array) -> Any:
+    """Per-point features, computed once per node for all-pairs scoring."""
+    return self.net.bind(params).encode(obs)
+
+  def combine(self, params, query: Any, key: Any) -> jax.Array:
+    """Scores of encoded queries against encoded keys (broadcasting)."""
+    return self._to_score(self.net.bind(params).combine(query, key))
+
+  def pair_flops(self, params) -> int:
+    return self.net.bind(params).pair_flops()
+
+  def example_loss(self, raw: jax.Array, label: jax.Array) -> jax.Array:
+    fn = dict(smooth_l1=smooth_l1_loss, l2=l2_loss, nce=nce_loss)
+    return fn[self.loss_type](raw, label)
+
+
+@struct.dataclass
+class PairData:
+  """Device copies of the observations and pair tables of one split."""
+
+  obs: jax.Array
+  nodes: jax.Array
+  pos_first: jax.Array
+  pos_second: jax.Array
+  pos_label: jax.Array
+  traj_id: jax.Array
+  t: jax.Array
+  max_k: int = struct.field(pytree_node=False)
+  identical_tol: float = struct.field(pytree_node=False)
+
+  @classmethod
+  def from_tables(cls, obs: np.ndarray,
+                  tables: pairs_lib.PairTables) -> "PairData":
+    return cls(obs=jnp.asarray(obs), nodes=jnp.asarray(tables.nodes),
+               pos_first=jnp.asarray(tables.pos_first),
+               pos_second=jnp.asarray(tables.pos_second),
+               pos_label=jnp.asarray(tables.pos_label),
+               traj_id=jnp.asarray(tables.traj_id), t=jnp.asarray(tables.t),
+               max_k=tables.max_k, identical_tol=tables.identical_tol)
+
+
+def _obs_distance(obs_a: jax.Array, obs_b: jax.Array) -> jax.Array:
+  a = obs_a.reshape(obs_a.shape[0], -1).astype(jnp.float32)
+  b = obs_b.reshape(obs_b.shape[0], -1).astype(jnp.float32)
+  if obs_a.dtype == jnp.uint8:
+    return jnp.abs(a - b).mean(-1)
+  return jnp.sqrt(jnp.sum((a - b) ** 2, -1))
+
+
+def sample_pairs(key: jax.Array, data: PairData,
+                 batch_size: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """A batch of labelled pairs, 1 : 2 : 1 identity : k-step : random.
+
+  Returns:
+    first, second: int32 [B] frame indices; label: float32 [B].
+  """
+  n_same = batch_size // 4
+  n_near = batch_size // 2
+  n_rand = batch_size - n_same - n_near
+  k_same, k_near, k_a, k_b = jax.random.split(key, 4)
+  same = jax.random.choice(k_same, data.nodes, (n_same,))
+  near = jax.random.randint(k_near, (n_near,), 0, data.pos_first.shape[0])
+  rand_a = jax.random.choice(k_a, data.nodes, (n_rand,))
+  rand_b = jax.random.choice(k_b, data.nodes, (n_rand,))
+  dt = jnp.abs(data.t[rand_a] - data.t[rand_b])
+  close = (data.traj_id[rand_a] == data.traj_id[rand_b]) & (dt <= data.max_k)
+  ident = _obs_distance(data.obs[rand_a], data.obs[rand_b]) <= (
+      data.identical_tol)
+  rand_label = jnp.where(close, jnp.where(ident, 0.0, dt / data.max_k),
+                         pairs_lib.FAR_LABEL)
+  first = jnp.concatenate([same, data.pos_first[near], rand_a])
+  second = jnp.concatenate([same, data.pos_second[near], rand_b])
+  label = jnp.concatenate([jnp.zeros(n_same), data.pos_label[near],
+                           rand_label]).astype(jnp.float32)
+  return first, second, label
+
+
+@struct.dataclass
+class LocalMetricState:
+  params: nnx.State
+  opt_state: optax.OptState
+  step: jax.Array  # int32 []
+
+
+def init_state(params: nnx.State,
+               optimizer: optax.GradientTransformation) -> LocalMetricState:
+  return LocalMetricState(params=params, opt_state=optimizer.init(params),
+                          step=jnp.zeros((), jnp.int32))
+
+
+def make_train_chunk(metric: LocalMetric,
+                     optimizer: optax.GradientTransformation,
+                     batch_size: int, steps_per_call: int, seed: int):
+  """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
+
+  Each step draws its batch from `fold_in(key(seed), step)`, so results do
+  not depend on how steps are grouped into calls or on restarts.
+  """
+  base_key = jax.random.key(seed)
+
+  def loss_fn(params, obs_a, obs_b, label):
+    raw = metric.raw(params, obs_a, obs_b)
+    return jnp.mean(jax.vmap(metric.example_loss)(raw, label))
+
+  def one_step(state: LocalMetricState, data: PairData):
+    key = jax.random.fold_in(base_key, state.step)
+    first, second, label = sample_pairs(key, data, batch_size)
+    loss, grads = jax.value_and_grad(loss_fn)(
+        state.params, data.obs[first], data.obs[second], label)
+    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    state = state.replace(params=params, opt_state=opt_state,
+                          step=state.step + 1)
+    return state, loss
+
+  def chunk(state: LocalMetricState, data: PairData):
+    state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
+                                 None, length=steps_per_call)
+    return state, {"local_metric/loss": jnp.mean(losses)}
+
+  return jax.jit(chunk, donate_argnums=0)
+
+
+def score_pairs(metric: LocalMetric, params, obs: np.ndarray,
+                first: np.ndarray, second: np.ndarray,
+                batch_size: int = 4096) -> np.ndarray:
+  """Scores of explicit pairs, in fixed-size padded batches: float32 [M]."""
+  fn = jax.jit(lambda p, a, b: metric.scores(p, a, b))
+  out = []
+  for lo in range(0, len(first), batch_size):
+    i, j = first[lo:lo + batch_size], second[lo:lo + batch_size]
+    pad = batch_size - len(i)
+    i = np.pad(i, (0, pad))
+    j = np.pad(j, (0, pad))
+    out.append(np.asarray(fn(params, obs[i], obs[j]))[:batch_size - pad])
+  return np.concatenate(out) if out else np.zeros((0,), np.float32)
+
+
+def accuracy_by_class(scores: np.ndarray, label: np.ndarray, code: np.ndarray,
+                      max_k: int) -> dict[str, float]:
+  """Classifies scores to the nearest label level and reports accuracy.
+
+  Levels are 0, 1/K, ..., 1 and 2; a near pair (k steps, distinct frames)
+  counts as correct when it lands on any near level (0 < level <= 1), so
+  for K > 1 the "near" accuracy is "neighbour vs. not".
+  Keys: same, near, far, identical_step (k-step pairs of identical frames),
+  accuracy (balanced mean over same / near / far, the distinct-frame classes).
+  """
+  levels = np.array([0.0] + [k / max_k for k in range(1, max_k + 1)] + [2.0])
+  nearest = levels[np.argmin(np.abs(scores[:, None] - levels[None]), axis=1)]
+  is_same = nearest == 0.0
+  is_near = (nearest > 0.0) & (nearest <= 1.0)
+  is_far = nearest == 2.0
+  out = {}
+  for name, c, ok in (("same", 0, is_same), ("near", 1, is_near),
+                      ("far", 2, is_far), ("identical_step", 3, is_same)):
+    sel = code == c
+    if np.any(sel):
+      out[name] = float(np.mean(ok[sel]))
+  out["accuracy"] = float(np.mean([out[k] for k in ("same", "near", "far")
+                                   if k in out]))
+  return out

@@ -1,0 +1,87 @@
+"""JSONL metrics (one line per logged step) and progress lines on stderr."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+
+def _to_python(value: Any) -> Any:
+  value = np.asarray(jax.device_get(value))
+  if value.ndim == 0:
+    return value.item()
+  return value.tolist()
+
+
+class MetricWriter:
+  """Appends `{"stage", "step", ...}` lines to `workdir/metrics.jsonl`.
+
+  A non-finite value of a key containing 'loss' raises FloatingPointError:
+  a NaN loss is an error, not a curve.
+  """
+
+  def __init__(self, path: str | os.PathLike, enabled: bool = True):
+    self.path = os.fspath(path)
+    self.enabled = enabled and jax.process_index() == 0
+
+  def write(self, stage: str, step: int, **scalars: Any) -> dict[str, Any]:
+    row = {"stage": stage, "step": int(step)}
+    row.update({k: _to_python(v) for k, v in scalars.items()})
+    for key, value in row.items():
+      if "loss" in key and isinstance(value, float) and not math.isfinite(
+          value):
+        raise FloatingPointError(
+            f"{stage} step {step}: {key} is {value}; stopping")
+    if self.enabled:
+      with open(self.path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+    return row
+
+  def truncate(self, stage: str, after_step: int) -> None:
+    """Drops `stage` rows past `after_step` (used when a run resumes)."""
+    if not (self.enabled and os.path.exists(self.path)):
+      return
+    kept = []
+    with open(self.path) as f:
+      for line in f:
+        try:
+          row = json.loads(line)
+        except json.JSONDecodeError:
+          continue  # a line cut by a kill
+        if row.get("stage") == stage and row.get("step", 0) > after_step:
+          continue
+        kept.append(json.dumps(row) + "\n")
+    tmp = self.path + ".tmp"
+    with open(tmp, "w") as f:
+      f.writelines(kept)
+    os.replace(tmp, self.path)
+
+
+class Progress:
+  """Prints `stage: step/total (rate/s, eta) key=value` lines to stderr."""
+
+  def __init__(self, stage: str, total: int, quiet: bool = False):
+    self.stage, self.total, self.quiet = stage, total, quiet
+    self.start = time.perf_counter()
+    self.first_step = None
+
+  def update(self, step: int, **info: Any) -> None:
+    if self.quiet or jax.process_index() != 0:
+      return
+    if self.first_step is None:
+      self.first_step, self.start = step, time.perf_counter()
+    elapsed = time.perf_counter() - self.start
+    done = step - self.first_step
+    rate = done / elapsed if elapsed > 0 and done > 0 else float("nan")
+    eta = (self.total - step) / rate if rate == rate and rate > 0 else 0.0
+    extra = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                     for k, v in info.items())
+    print(f"[{self.stage}] {step}/{self.total} ({rate:.1f}/s, eta {eta:.0f}s)"
+          f" {extra}", file=sys.stderr, flush=True)

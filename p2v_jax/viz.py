@@ -1,0 +1,535 @@
+"""Figures for Plan2Vec experiments (paper Figs. 3a, 3c, 4 and 5).
+
+Everything here is plain numpy + matplotlib; no JAX. Figures are built as
+`matplotlib.figure.Figure` objects and rendered with the Agg canvas, never
+through pyplot's global state, so the module works headless and from worker
+threads. Every file is written atomically: rendered to a temporary file in
+the destination folder, then moved onto the final path with `os.replace`.
+
+Navigation domains live in the arena interior [-ARENA_HALF, ARENA_HALF]^2.
+Walls are given as a float array [W, 2, 2] whose rows are
+(center_xy, half_size_xy); `None` or an empty [0, 2, 2] array means no walls.
+Positions `pos` [N, 2] are ground truth used for plotting only.
+"""
+
+import os
+import tempfile
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+
+ARENA_HALF = 0.28
+DPI = 110
+FIGSIZE = (5.0, 5.0)
+
+_HEXBIN_MIN_POINTS = 20000  # unlabelled metric plots switch to hexbin here
+_MAX_SCATTER_POINTS = 50000  # labelled metric plots subsample above this
+_LABEL_NAMES = {0: 'same (0)', 1: 'near (1)', 2: 'far (2)'}
+_LABEL_COLORS = {0: 'tab:green', 1: 'tab:red', 2: 'tab:blue'}
+_TRAJ_COLOR = 'tab:blue'
+_CROSS_COLOR = 'tab:red'
+_WALL_COLOR = '0.55'
+
+
+# --------------------------------------------------------------------------
+# Helpers.
+# --------------------------------------------------------------------------
+
+
+def _new_figure(figsize=FIGSIZE):
+  """Creates a pyplot-free figure bound to an Agg canvas.
+
+  Args:
+    figsize: (width, height) in inches.
+
+  Returns:
+    A `Figure` with a `FigureCanvasAgg` attached.
+  """
+  fig = Figure(figsize=figsize, dpi=DPI, layout='constrained')
+  FigureCanvasAgg(fig)
+  return fig
+
+
+def _save(fig, path):
+  """Writes `fig` as a PNG to `path` atomically.
+
+  The parent folder is created if needed. The image is rendered into a
+  temporary file in the same folder and then moved onto `path`, so readers
+  never see a half-written file and failures leave no debris behind.
+
+  Args:
+    fig: The figure to render.
+    path: Destination file path (str or os.PathLike).
+
+  Returns:
+    The destination path as a str.
+  """
+  path = os.fspath(path)
+  folder = os.path.dirname(os.path.abspath(path))
+  os.makedirs(folder, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(
+      suffix='.png', prefix='.' + os.path.basename(path) + '.', dir=folder)
+  try:
+    with os.fdopen(fd, 'wb') as f:
+      fig.savefig(f, format='png', dpi=DPI)
+    # mkstemp creates the file 0600; give it ordinary permissions (those of
+    # the file it replaces, if any). Reading the umask is not thread-safe.
+    try:
+      mode = os.stat(path).st_mode & 0o777
+    except OSError:
+      mode = 0o644
+    os.chmod(tmp, mode)
+    os.replace(tmp, path)
+  except BaseException:
+    try:
+      os.remove(tmp)
+    except OSError:
+      pass
+    raise
+  return path
+
+
+def _as_walls(walls):
+  """Validates walls and returns them as float [W, 2, 2] (W may be 0).
+
+  Args:
+    walls: None or array-like [W, 2, 2] of (center_xy, half_size_xy) rows.
+
+  Returns:
+    float64 [W, 2, 2].
+  """
+  if walls is None:
+    return np.zeros((0, 2, 2))
+  walls = np.asarray(walls, dtype=np.float64)
+  if walls.size == 0:
+    return np.zeros((0, 2, 2))
+  if walls.ndim != 3 or walls.shape[1:] != (2, 2):
+    raise ValueError(f'walls must have shape [W, 2, 2], got {walls.shape}')
+  return walls
+
+
+def _as_pos(pos, name='pos'):
+  """Validates positions and returns them as float [N, 2].
+
+  Args:
+    pos: array-like [N, 2].
+    name: Argument name for error messages.
+
+  Returns:
+    float64 [N, 2].
+  """
+  pos = np.asarray(pos, dtype=np.float64)
+  if pos.ndim != 2 or pos.shape[1] != 2:
+    raise ValueError(f'{name} must have shape [N, 2], got {pos.shape}')
+  return pos
+
+
+def _draw_arena(ax, walls):
+  """Draws the arena border and walls, and frames the axes on the arena.
+
+  Args:
+    ax: Matplotlib axes.
+    walls: None or float [W, 2, 2] of (center_xy, half_size_xy) rows.
+  """
+  h = ARENA_HALF
+  ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False,
+                         edgecolor='black', linewidth=1.5, zorder=1))
+  for center, half in _as_walls(walls):
+    ax.add_patch(Rectangle(tuple(center - half), 2 * half[0], 2 * half[1],
+                           facecolor=_WALL_COLOR, edgecolor='0.35',
+                           linewidth=0.8, zorder=1.5))
+  margin = 0.06 * h
+  ax.set_xlim(-h - margin, h + margin)
+  ax.set_ylim(-h - margin, h + margin)
+  ax.set_aspect('equal')
+  ax.set_xlabel('x position')
+  ax.set_ylabel('y position')
+
+
+def _binned_median(x, y, n_bins=25):
+  """Median of `y` in equal-width bins of `x`.
+
+  Args:
+    x: float [M].
+    y: float [M].
+    n_bins: Number of bins over [min(x), max(x)].
+
+  Returns:
+    (centers, medians), each float [B] with B <= n_bins; empty bins are
+    dropped.
+  """
+  if x.size == 0:
+    return np.zeros(0), np.zeros(0)
+  lo, hi = float(x.min()), float(x.max())
+  if hi <= lo:
+    return np.array([lo]), np.array([float(np.median(y))])
+  edges = np.linspace(lo, hi, n_bins + 1)
+  which = np.clip(np.digitize(x, edges) - 1, 0, n_bins - 1)
+  centers, medians = [], []
+  for b in range(n_bins):
+    sel = which == b
+    if np.any(sel):
+      centers.append(0.5 * (edges[b] + edges[b + 1]))
+      medians.append(float(np.median(y[sel])))
+  return np.asarray(centers), np.asarray(medians)
+
+
+def _position_colors(pos):
+  """A 2-D colour map of position: RGB from normalised (x, y).
+
+  Corners map to blue (low x, low y), magenta (high x, low y), green-cyan
+  (low x, high y) and yellow (high x, high y).
+
+  Args:
+    pos: float [N, 2].
+
+  Returns:
+    float [N, 3] RGB in [0, 1].
+  """
+  lo = pos.min(axis=0) if len(pos) else np.zeros(2)
+  span = (pos.max(axis=0) - lo) if len(pos) else np.ones(2)
+  span = np.where(span > 0, span, 1.0)
+  n = np.clip((pos - lo) / span, 0.0, 1.0)
+  xn, yn = n[:, 0], n[:, 1]
+  return np.stack([xn, yn, 1.0 - 0.5 * (xn + yn)], axis=1)
+
+
+def _pca2(embedding, pos):
+  """Projects an embedding on its first two principal components.
+
+  Signs are fixed so that PC1 correlates non-negatively with x and PC2 with
+  y, which makes the projection easier to compare with the arena layout.
+
+  Args:
+    embedding: float [N, d], d >= 1.
+    pos: float [N, 2], only used to fix the signs.
+
+  Returns:
+    (proj, explained): proj float [N, 2] (second column zero if d == 1 or
+    the data has rank < 2), explained float [2] fraction of variance.
+  """
+  n = embedding.shape[0]
+  proj = np.zeros((n, 2))
+  explained = np.zeros(2)
+  if n == 0:
+    return proj, explained
+  centered = embedding - embedding.mean(axis=0, keepdims=True)
+  if embedding.shape[1] == 1:
+    proj[:, 0] = centered[:, 0]
+    explained[0] = 1.0 if np.any(centered) else 0.0
+  else:
+    _, s, vt = np.linalg.svd(centered, full_matrices=False)
+    k = min(2, vt.shape[0])
+    proj[:, :k] = centered @ vt[:k].T
+    total = float(np.sum(s ** 2))
+    if total > 0:
+      explained[:k] = s[:k] ** 2 / total
+  for j in range(2):
+    c = pos[:, j] - pos[:, j].mean()
+    if float(np.dot(proj[:, j], c)) < 0:
+      proj[:, j] = -proj[:, j]
+  return proj, explained
+
+
+# --------------------------------------------------------------------------
+# Figures.
+# --------------------------------------------------------------------------
+
+
+def plot_local_metric_vs_distance(path, true_distance, score, threshold=None,
+                                  labels=None):
+  """Paper Fig. 3a: learned local-metric score against true distance.
+
+  Each point is one pair of observations. Without labels, pairs are drawn as
+  a faint scatter (or a hexbin density when there are many pairs); with
+  labels, pairs are coloured by their training label. A binned median curve
+  of the score is overlaid, and the neighbour threshold, if given, as a
+  horizontal dashed line.
+
+  Args:
+    path: Output PNG path.
+    true_distance: float [M], ground-truth L2 distance between the pair.
+    score: float [M], local-metric score of the pair (0 same .. 2 far).
+    threshold: Optional float, neighbour radius on the score axis.
+    labels: Optional int [M], 0 same / 1 near / 2 far.
+
+  Returns:
+    The path written, as a str.
+  """
+  d = np.asarray(true_distance, dtype=np.float64).reshape(-1)
+  s = np.asarray(score, dtype=np.float64).reshape(-1)
+  if d.shape != s.shape:
+    raise ValueError(f'true_distance {d.shape} and score {s.shape} differ')
+  lab = None
+  if labels is not None:
+    lab = np.asarray(labels).reshape(-1).astype(np.int64)
+    if lab.shape != d.shape:
+      raise ValueError(f'labels {lab.shape} and score {s.shape} differ')
+  ok = np.isfinite(d) & np.isfinite(s)
+  d, s = d[ok], s[ok]
+  if lab is not None:
+    lab = lab[ok]
+  m = d.size
+
+  fig = _new_figure()
+  ax = fig.add_subplot()
+  if lab is not None:
+    idx = np.arange(m)
+    if m > _MAX_SCATTER_POINTS:
+      rng = np.random.default_rng(0)
+      idx = np.sort(rng.choice(m, _MAX_SCATTER_POINTS, replace=False))
+    for value in np.unique(lab):
+      sel = idx[lab[idx] == value]
+      name = _LABEL_NAMES.get(int(value), f'label {int(value)}')
+      ax.scatter(d[sel], s[sel], s=4, alpha=0.35, linewidths=0,
+                 color=_LABEL_COLORS.get(int(value), 'tab:gray'),
+                 label=f'{name}, n={int(np.sum(lab == value))}',
+                 rasterized=True)
+  elif m >= _HEXBIN_MIN_POINTS:
+    hb = ax.hexbin(d, s, gridsize=60, bins='log', cmap='Blues', mincnt=1)
+    fig.colorbar(hb, ax=ax, label='pairs per cell (log)')
+  else:
+    ax.scatter(d, s, s=4, alpha=0.3, linewidths=0, color='tab:blue',
+               label=f'pairs, n={m}', rasterized=True)
+
+  centers, medians = _binned_median(d, s)
+  if centers.size:
+    ax.plot(centers, medians, color='black', linewidth=2,
+            label='binned median score')
+  if threshold is not None:
+    ax.axhline(float(threshold), color='tab:orange', linestyle='--',
+               linewidth=1.5, label=f'neighbour threshold = {threshold:.3g}')
+  ax.set_xlabel('true L2 distance between observations')
+  ax.set_ylabel('learned local-metric score')
+  ax.set_title(f'Local metric vs. true distance ({m} pairs)')
+  ax.grid(True, alpha=0.3)
+  if ax.get_legend_handles_labels()[0]:
+    legend = ax.legend(loc='lower right', fontsize=8, markerscale=3)
+    for handle in legend.legend_handles:
+      handle.set_alpha(1.0)
+  return _save(fig, path)
+
+
+def plot_graph(path, pos, src, dst, cross_trajectory, walls=None,
+               max_edges=20000, seed=0):
+  """Paper Fig. 3c: the neighbour graph on the arena.
+
+  Nodes are tiny dots; trajectory edges (from the dataset) and
+  cross-trajectory edges (shortcuts found by the local metric) are drawn in
+  different colours, with their counts in the legend. When there are more
+  than `max_edges` edges a deterministic random subset is drawn and the
+  title says so; the legend still counts all edges.
+
+  Args:
+    path: Output PNG path.
+    pos: float [N, 2], node positions.
+    src: int [E], edge source node indices.
+    dst: int [E], edge destination node indices.
+    cross_trajectory: bool [E], True for edges joining different
+      trajectories (learned shortcuts).
+    walls: Optional float [W, 2, 2] of (center_xy, half_size_xy) rows.
+    max_edges: Most edges to draw.
+    seed: Seed of the subset drawn when E > max_edges.
+
+  Returns:
+    The path written, as a str.
+  """
+  pos = _as_pos(pos)
+  src = np.asarray(src).reshape(-1).astype(np.int64)
+  dst = np.asarray(dst).reshape(-1).astype(np.int64)
+  cross = np.asarray(cross_trajectory).reshape(-1).astype(bool)
+  if not src.shape == dst.shape == cross.shape:
+    raise ValueError(f'src {src.shape}, dst {dst.shape} and '
+                     f'cross_trajectory {cross.shape} must match')
+  n_edges = src.size
+  n_cross = int(cross.sum())
+  n_traj = n_edges - n_cross
+
+  idx = np.arange(n_edges)
+  subsampled = n_edges > max_edges
+  if subsampled:
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(n_edges, max(int(max_edges), 0), replace=False))
+
+  fig = _new_figure()
+  ax = fig.add_subplot()
+  _draw_arena(ax, walls)
+  ax.scatter(pos[:, 0], pos[:, 1], s=1.5, color='0.2', linewidths=0,
+             zorder=2, rasterized=True)
+  segments = np.stack([pos[src[idx]], pos[dst[idx]]], axis=1)  # [e, 2, 2]
+  sel_cross = cross[idx]
+  ax.add_collection(LineCollection(segments[~sel_cross], colors=_TRAJ_COLOR,
+                                   linewidths=0.5, alpha=0.5, zorder=3))
+  ax.add_collection(LineCollection(segments[sel_cross], colors=_CROSS_COLOR,
+                                   linewidths=0.6, alpha=0.6, zorder=4))
+  handles = [
+      Line2D([], [], color=_TRAJ_COLOR, label=f'trajectory edges: {n_traj}'),
+      Line2D([], [], color=_CROSS_COLOR,
+             label=f'cross-trajectory edges: {n_cross}'),
+      Line2D([], [], color='0.2', marker='.', linestyle='none',
+             label=f'nodes: {pos.shape[0]}'),
+  ]
+  fig.legend(handles=handles, loc='outside lower center', ncol=3, fontsize=8)
+  title = f'Neighbour graph: {pos.shape[0]} nodes, {n_edges} edges'
+  if subsampled:
+    title += f'\n(showing a random {idx.size} of {n_edges} edges)'
+  ax.set_title(title)
+  return _save(fig, path)
+
+
+def plot_value_map(path, pos, value, goal_pos, walls=None, title=None):
+  """Paper Fig. 5: learned cost-to-go to one goal over the dataset.
+
+  Nodes are coloured by their cost-to-go (red near the goal, blue far, as
+  in the paper); non-finite values (e.g. unreachable nodes) are drawn as
+  small grey crosses. The goal is a star.
+
+  Args:
+    path: Output PNG path.
+    pos: float [N, 2], node positions.
+    value: float [N], cost-to-go of each node to the goal.
+    goal_pos: float [2], goal position.
+    walls: Optional float [W, 2, 2] of (center_xy, half_size_xy) rows.
+    title: Optional figure title.
+
+  Returns:
+    The path written, as a str.
+  """
+  pos = _as_pos(pos)
+  value = np.asarray(value, dtype=np.float64).reshape(-1)
+  if value.shape[0] != pos.shape[0]:
+    raise ValueError(f'value {value.shape} does not match pos {pos.shape}')
+  goal = np.asarray(goal_pos, dtype=np.float64).reshape(-1)
+  if goal.shape != (2,):
+    raise ValueError(f'goal_pos must have shape [2], got {goal.shape}')
+
+  fig = _new_figure()
+  ax = fig.add_subplot()
+  _draw_arena(ax, walls)
+  ok = np.isfinite(value)
+  if np.any(~ok):
+    ax.scatter(pos[~ok, 0], pos[~ok, 1], s=6, marker='x', color='0.6',
+               linewidths=0.5, zorder=2,
+               label=f'no finite value: {int(np.sum(~ok))}')
+  if np.any(ok):
+    sc = ax.scatter(pos[ok, 0], pos[ok, 1], c=value[ok], cmap='coolwarm_r',
+                    s=6, linewidths=0, zorder=3, rasterized=True)
+    fig.colorbar(sc, ax=ax, shrink=0.8,
+                 label='learned cost-to-go (low = close to goal)')
+  ax.scatter([goal[0]], [goal[1]], marker='*', s=260, color='gold',
+             edgecolors='black', linewidths=1.0, zorder=5, label='goal')
+  fig.legend(*ax.get_legend_handles_labels(), loc='outside lower center',
+             ncol=2, fontsize=8)
+  ax.set_title(title if title is not None else 'Learned cost-to-go to goal')
+  return _save(fig, path)
+
+
+def plot_embedding(path, embedding, pos, walls=None):
+  """Paper Fig. 4: does the embedding preserve the arena layout?
+
+  Left panel: dataset positions coloured by a 2-D colour map of position.
+  Right panel: the embedding projected on its first two principal
+  components (numpy SVD), in the same colours. For d == 1 the embedding is
+  plotted against zeros.
+
+  Args:
+    path: Output PNG path.
+    embedding: float [N, d], d >= 1, embedding of each observation.
+    pos: float [N, 2], ground-truth position of each observation.
+    walls: Optional float [W, 2, 2] of (center_xy, half_size_xy) rows.
+
+  Returns:
+    The path written, as a str.
+  """
+  pos = _as_pos(pos)
+  emb = np.asarray(embedding, dtype=np.float64)
+  if emb.ndim == 1:
+    emb = emb[:, None]
+  if emb.ndim != 2 or emb.shape[0] != pos.shape[0] or emb.shape[1] < 1:
+    raise ValueError(f'embedding must have shape [N, d] with N = '
+                     f'{pos.shape[0]}, got {emb.shape}')
+  colors = _position_colors(pos)
+  proj, explained = _pca2(emb, pos)
+
+  fig = _new_figure(figsize=(10.0, 5.0))
+  ax_pos, ax_emb = fig.subplots(1, 2)
+  _draw_arena(ax_pos, walls)
+  ax_pos.scatter(pos[:, 0], pos[:, 1], c=colors, s=6, linewidths=0,
+                 zorder=2, rasterized=True)
+  ax_pos.set_title('Dataset positions (colour = position)')
+
+  ax_emb.scatter(proj[:, 0], proj[:, 1], c=colors, s=6, linewidths=0,
+                 rasterized=True)
+  d = emb.shape[1]
+  if d == 1:
+    ax_emb.set_title('Embedding (d = 1) vs. zeros, same colours')
+    ax_emb.set_xlabel('embedding value (centred)')
+    ax_emb.set_ylabel('0')
+  else:
+    ax_emb.set_aspect('equal', adjustable='datalim')
+    ax_emb.set_title(f'Embedding (d = {d}): first 2 principal components')
+    ax_emb.set_xlabel(f'PC 1 ({100 * explained[0]:.0f}% of variance)')
+    ax_emb.set_ylabel(f'PC 2 ({100 * explained[1]:.0f}% of variance)')
+  ax_emb.grid(True, alpha=0.3)
+  return _save(fig, path)
+
+
+def plot_plans(path, pos, paths, goals, successes, walls=None):
+  """Greedy plans drawn on the arena.
+
+  Each plan is a polyline through the positions of its nodes, green if it
+  reached its goal and red otherwise; its start is a circle and its goal a
+  star of the same colour.
+
+  Args:
+    path: Output PNG path.
+    pos: float [N, 2], node positions.
+    paths: list of P int arrays [L_p], node indices visited by each plan.
+    goals: int [P], goal node index of each plan.
+    successes: bool [P], whether each plan reached its goal.
+    walls: Optional float [W, 2, 2] of (center_xy, half_size_xy) rows.
+
+  Returns:
+    The path written, as a str.
+  """
+  pos = _as_pos(pos)
+  goals = np.asarray(goals).reshape(-1).astype(np.int64)
+  successes = np.asarray(successes).reshape(-1).astype(bool)
+  n_plans = len(paths)
+  if goals.shape[0] != n_plans or successes.shape[0] != n_plans:
+    raise ValueError(f'{n_plans} paths but goals {goals.shape} and '
+                     f'successes {successes.shape}')
+
+  fig = _new_figure()
+  ax = fig.add_subplot()
+  _draw_arena(ax, walls)
+  ax.scatter(pos[:, 0], pos[:, 1], s=1, color='0.8', linewidths=0, zorder=2,
+             rasterized=True)
+  for plan, goal, ok in zip(paths, goals, successes):
+    color = 'tab:green' if ok else 'tab:red'
+    nodes = np.asarray(plan).reshape(-1).astype(np.int64)
+    if nodes.size:
+      xy = pos[nodes]
+      ax.plot(xy[:, 0], xy[:, 1], color=color, linewidth=1.4, alpha=0.85,
+              zorder=3)
+      ax.scatter([xy[0, 0]], [xy[0, 1]], marker='o', s=30, color=color,
+                 edgecolors='black', linewidths=0.6, zorder=4)
+    ax.scatter([pos[goal, 0]], [pos[goal, 1]], marker='*', s=160,
+               color=color, edgecolors='black', linewidths=0.6, zorder=5)
+  n_ok = int(successes.sum())
+  handles = [
+      Line2D([], [], color='tab:green', label=f'reached goal: {n_ok}'),
+      Line2D([], [], color='tab:red',
+             label=f'failed: {n_plans - n_ok}'),
+      Line2D([], [], color='0.3', marker='o', linestyle='none',
+             markeredgecolor='black', label='start'),
+      Line2D([], [], color='0.3', marker='*', linestyle='none', markersize=11,
+             markeredgecolor='black', label='goal'),
+  ]
+  fig.legend(handles=handles, loc='outside lower center', ncol=4, fontsize=8)
+  ax.set_title(f'Greedy plans: {n_ok} of {n_plans} reached the goal')
+  return _save(fig, path)

@@ -1,0 +1,260 @@
+"""Tests of data_gen: layout files and MuJoCo navigation rollouts."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from data_gen import layouts
+from data_gen import navigation
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED = ("open_room", "table", "c_maze")
+N_ROLLOUTS = 50
+ROLLOUT_LEN = 10
+
+
+@pytest.fixture(scope="module")
+def small_datasets():
+  """{layout name: (Layout, dataset of 50 x 10 frames with seed 0)}."""
+  result = {}
+  for name in SHIPPED:
+    layout = layouts.load_layout(name)
+    result[name] = (layout, navigation.generate(
+        layout, n_rollouts=N_ROLLOUTS, rollout_len=ROLLOUT_LEN, seed=0))
+  return result
+
+
+def write_json(tmp_path, text, filename="layout.json"):
+  path = tmp_path / filename
+  path.write_text(text)
+  return str(path)
+
+
+# Layouts.
+
+
+def test_shipped_layouts_are_known():
+  assert set(SHIPPED) <= set(layouts.known_layouts())
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_layout_loads(name):
+  layout = layouts.load_layout(name)
+  assert layout.name == name
+  assert layout.walls.dtype == np.float64
+  assert layout.walls.ndim == 3 and layout.walls.shape[1:] == (2, 2)
+  assert layout.source.endswith(f"{name}.json")
+  assert layout.is_free(np.array([[0.2, 0.2]])).tolist() == [True]
+
+
+def test_layout_loads_from_path():
+  path = os.path.join(layouts.LAYOUT_DIR, "table.json")
+  assert layouts.load_layout(path).walls.shape == (1, 2, 2)
+
+
+def test_is_free_known_points():
+  open_room = layouts.load_layout("open_room")
+  table = layouts.load_layout("table")
+  c_maze = layouts.load_layout("c_maze")
+  origin = np.zeros((1, 2))
+  assert open_room.is_free(origin).tolist() == [True]
+  assert table.is_free(origin).tolist() == [False]
+  assert c_maze.is_free(origin).tolist() == [False]
+  # Agent box just touching the table (0.05 + 0.04) is free; overlapping not.
+  assert table.is_free(np.array([[0.09, 0.0], [0.089, 0.0]])).tolist() == [
+      True, False]
+  # The c-maze is open to the east of its wall (x > 0.08 + 0.04).
+  assert c_maze.is_free(np.array([[0.13, 0.0], [0.0, 0.1]])).tolist() == [
+      True, True]
+  # The agent must fit inside the interior: |x| <= 0.28 - 0.04.
+  outside = np.array([[0.24, 0.0], [0.25, 0.0], [0.0, -0.27]])
+  assert open_room.is_free(outside).tolist() == [True, False, False]
+
+
+def test_sample_free_is_free_and_deterministic():
+  layout = layouts.load_layout("c_maze")
+  points = layout.sample_free(np.random.default_rng(3), 500)
+  assert points.shape == (500, 2)
+  assert layout.is_free(points).all()
+  again = layout.sample_free(np.random.default_rng(3), 500)
+  np.testing.assert_array_equal(points, again)
+
+
+def test_unknown_layout_name():
+  with pytest.raises(DataError, match="no_such_layout") as info:
+    layouts.load_layout("no_such_layout")
+  assert "c_maze" in str(info.value)  # Lists the known names.
+
+
+def test_missing_layout_file(tmp_path):
+  path = str(tmp_path / "absent.json")
+  with pytest.raises(DataError, match="does not exist") as info:
+    layouts.load_layout(path)
+  assert path in str(info.value)
+
+
+def test_bad_json(tmp_path):
+  path = write_json(tmp_path, '{"walls": [\n  {"center": [0, 0],,}\n]}')
+  with pytest.raises(DataError, match="line 2") as info:
+    layouts.load_layout(path)
+  assert path in str(info.value)
+  assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("spec, problem", [
+    ({"name": "x"}, "missing key 'walls'"),
+    ({"walls": [{"center": [0, 0]}]}, "missing \\['half_size'\\]"),
+    ({"walls": [{"center": [0, "a"], "half_size": [0.1, 0.1]}]},
+     "two numbers"),
+    ({"walls": [{"center": [0, 0], "half_size": [-0.1, 0.1]}]}, "positive"),
+    ({"walls": [{"center": [0.25, 0], "half_size": [0.1, 0.1]}]},
+     "outside the arena"),
+    ({"walls": {}}, "must be a list"),
+    ([1, 2], "JSON object"),
+])
+def test_bad_schema(tmp_path, spec, problem):
+  path = write_json(tmp_path, json.dumps(spec))
+  with pytest.raises(DataError, match=problem) as info:
+    layouts.load_layout(path)
+  assert path in str(info.value)
+
+
+def test_layout_without_free_space(tmp_path):
+  spec = {"walls": [{"center": [0, 0], "half_size": [0.28, 0.28]}]}
+  path = write_json(tmp_path, json.dumps(spec))
+  with pytest.raises(DataError, match="no free space") as info:
+    layouts.load_layout(path)
+  assert path in str(info.value)
+
+
+# Navigation data.
+
+
+def test_mjcf_compiles_with_camera_and_walls():
+  mujoco = pytest.importorskip("mujoco")
+  model = mujoco.MjModel.from_xml_string(
+      navigation.build_mjcf(layouts.load_layout("c_maze")))
+  assert model.nq == 2 and model.nu == 2
+  assert model.opt.timestep == navigation.TIMESTEP
+  assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "top") >= 0
+  assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "wall_0") >= 0
+
+
+def test_action_set_order():
+  assert navigation.ACTION_SET.tolist() == [
+      [-0.5, -0.5], [-0.5, 0.0], [-0.5, 0.5], [0.0, -0.5], [0.0, 0.5],
+      [0.5, -0.5], [0.5, 0.0], [0.5, 0.5]]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_generate_shapes_and_layout(small_datasets, name):
+  layout, dataset = small_datasets[name]
+  n = N_ROLLOUTS * ROLLOUT_LEN
+  assert dataset.obs.shape == (n, 2) and dataset.obs.dtype == np.float32
+  assert dataset.pos.shape == (n, 2) and dataset.pos.dtype == np.float32
+  assert dataset.traj_id.dtype == np.int32 and dataset.t.dtype == np.int32
+  np.testing.assert_array_equal(
+      dataset.traj_id, np.repeat(np.arange(N_ROLLOUTS), ROLLOUT_LEN))
+  np.testing.assert_array_equal(
+      dataset.t, np.tile(np.arange(ROLLOUT_LEN), N_ROLLOUTS))
+  np.testing.assert_array_equal(dataset.obs, dataset.pos)
+  meta = dataset.meta
+  json.dumps(meta)  # JSON-serialisable.
+  assert meta["source"] == "data_gen.navigation"
+  assert meta["layout"] == name and meta["layout_source"] == layout.source
+  assert meta["walls"] == layout.walls.tolist()
+  assert (meta["frame_skip"], meta["timestep"]) == (10, 0.01)
+  assert (meta["n_rollouts"], meta["rollout_len"]) == (N_ROLLOUTS,
+                                                       ROLLOUT_LEN)
+  assert len(meta["action_set"]) == 8
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_generate_stays_in_free_space(small_datasets, name):
+  layout, dataset = small_datasets[name]
+  starts = dataset.pos[dataset.t == 0]
+  assert layout.is_free(starts, margin=-1e-6).all()
+  assert layout.is_free(dataset.pos, margin=-0.005).all()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_generate_step_size(small_datasets, name):
+  _, dataset = small_datasets[name]
+  pos = dataset.pos.reshape(N_ROLLOUTS, ROLLOUT_LEN, 2).astype(np.float64)
+  moves = np.abs(np.diff(pos, axis=1)).reshape(-1)
+  moving = moves[moves > 0.005]
+  assert len(moving) > 0.5 * len(moves)
+  assert 0.015 <= moving.mean() <= 0.035
+  assert 0.015 <= dataset.meta["step_size_mean"] <= 0.035
+
+
+def test_generate_is_deterministic(small_datasets):
+  layout, dataset = small_datasets["c_maze"]
+  again = navigation.generate(layout, n_rollouts=N_ROLLOUTS,
+                              rollout_len=ROLLOUT_LEN, seed=0)
+  for key in ("obs", "traj_id", "t", "pos"):
+    assert getattr(dataset, key).tobytes() == getattr(again, key).tobytes()
+  other = navigation.generate(layout, n_rollouts=N_ROLLOUTS,
+                              rollout_len=ROLLOUT_LEN, seed=1)
+  assert not np.array_equal(dataset.obs, other.obs)
+
+
+def test_walls_stop_the_agent():
+  mujoco = pytest.importorskip("mujoco")
+  layout = layouts.load_layout("c_maze")
+  model = mujoco.MjModel.from_xml_string(navigation.build_mjcf(layout))
+  data = mujoco.MjData(model)
+  # Push south into the top face of the c-maze wall (agent stops at y=0.09)
+  # and east into the border (agent stops at x=0.24), 20 steps each.
+  south = navigation.simulate(model, data, np.array([-0.1, 0.2]),
+                              np.full(20, 3))
+  assert abs(south[-1, 1] - 0.09) < 0.005 and south[:, 1].min() > 0.085
+  east = navigation.simulate(model, data, np.array([0.0, 0.2]),
+                             np.full(20, 6))
+  assert abs(east[-1, 0] - 0.24) < 0.005 and east[:, 0].max() < 0.245
+
+
+def test_generate_rejects_image_obs():
+  with pytest.raises(ValueError, match="obs='image' is not implemented yet"):
+    navigation.generate(layouts.load_layout("open_room"), n_rollouts=2,
+                        obs="image")
+
+
+# The binary.
+
+
+def run_binary(*args):
+  return subprocess.run(
+      [sys.executable, "-m", "data_gen.navigation", *args], cwd=REPO_ROOT,
+      capture_output=True, text=True, timeout=60, check=False)
+
+
+def test_binary_writes_loadable_file(tmp_path):
+  out = tmp_path / "nav.npz"
+  result = run_binary("--layout=table", "--obs=state", f"--out={out}",
+                      "--n_rollouts=20", "--rollout_len=5", "--seed=2")
+  assert result.returncode == 0, result.stderr
+  assert "N=100" in result.stdout
+  dataset = TrajectoryDataset.load(out)
+  assert dataset.num_frames == 100
+  assert dataset.meta["layout"] == "table" and dataset.meta["seed"] == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--layout=no_such_layout",), "no_such_layout"),
+    (("--layout=c_maze", "--obs=image"), "not implemented"),
+])
+def test_binary_fails_cleanly(tmp_path, args, message):
+  out = tmp_path / "nav.npz"
+  result = run_binary(*args, f"--out={out}", "--n_rollouts=5")
+  assert result.returncode == 1
+  lines = result.stderr.strip().splitlines()
+  assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+  assert message in lines[0]
+  assert not out.exists()
+  assert not list(tmp_path.iterdir())
