@@ -1,0 +1,88 @@
+"""Navigation configs: `get_config("<layout>_<obs>[,smoke]")`.
+
+  --config=experiments/configs/nav.py:c_maze_state
+  --config=experiments/configs/nav.py:open_room_state,smoke
+
+`layout` is a shipped layout name (open_room, table, c_maze) or a path to
+a layout JSON file (then override it: --config.layout=path/to/file.json).
+"""
+
+import ml_collections
+
+
+def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
+  parts = arg.split(",")
+  name, smoke = parts[0], "smoke" in parts[1:]
+  unknown = [p for p in parts[1:] if p != "smoke"]
+  if unknown or "_" not in name:
+    raise ValueError(f"config arg must be '<layout>_<obs>[,smoke]', got "
+                     f"{arg!r}")
+  layout, obs = name.rsplit("_", 1)
+  if obs != "state":
+    raise ValueError(f"obs={obs!r} is not implemented yet (state only)")
+
+  c = ml_collections.ConfigDict()
+  c.seed = 0
+  c.domain = "navigation"
+  c.layout = layout
+  c.obs = obs
+  c.data_path = ""  # an existing dataset .npz instead of generating one
+  c.quiet = False
+  c.figures = True
+
+  c.data = ml_collections.ConfigDict()
+  c.data.n_rollouts = 1000
+  c.data.rollout_len = 10
+  c.data.seed = -1  # -1: use `seed`
+
+  c.local_metric = ml_collections.ConfigDict()
+  c.local_metric.loss = "smooth_l1"  # or "l2", "nce"
+  c.local_metric.max_k = 1
+  c.local_metric.embed = 64
+  c.local_metric.hidden = (64, 64, 64)
+  c.local_metric.learning_rate = 1e-3
+  c.local_metric.batch_size = 256
+  c.local_metric.steps = 4000
+  c.local_metric.steps_per_call = 200
+  c.local_metric.checkpoint_every = 1000
+  c.local_metric.holdout_fraction = 0.1
+  c.local_metric.eval_pairs_per_class = 1000
+
+  c.graph = ml_collections.ConfigDict()
+  c.graph.radius = 1.0
+  c.graph.num_neighbors = 128
+  c.graph.min_cost = 0.05
+  c.graph.chunk_size = 128
+  c.graph.key_block = 256
+
+  c.plan2vec = ml_collections.ConfigDict()
+  c.plan2vec.latent = 16
+  c.plan2vec.hidden = (256, 256)
+  c.plan2vec.learning_rate = 3e-3
+  c.plan2vec.steps = 3000
+  c.plan2vec.steps_per_call = 5
+  c.plan2vec.checkpoint_every = 500
+  c.plan2vec.uniform_batch = 256
+  c.plan2vec.rollout_agents = 32
+  c.plan2vec.rollout_horizon = 8
+  c.plan2vec.epsilon = 0.2
+  c.plan2vec.her_fraction = 0.5
+  c.plan2vec.target_tau = 1.0
+  c.plan2vec.huber_delta = 1.0
+
+  c.eval = ml_collections.ConfigDict()
+  c.eval.episodes = 500
+  c.eval.horizon = 50
+  c.eval.success_radius = 0.04
+  c.eval.seed = 2024
+  c.eval.baselines = ("sptm_1step", "random", "oracle", "dijkstra")
+
+  if smoke:
+    c.data.n_rollouts = 100
+    c.local_metric.steps = 1000
+    c.local_metric.checkpoint_every = 200
+    c.graph.num_neighbors = 64
+    c.plan2vec.steps = 1000
+    c.plan2vec.checkpoint_every = 250
+    c.eval.episodes = 200
+  return c

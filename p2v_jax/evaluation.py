@@ -1,0 +1,143 @@
+"""`clean-v1` evaluation of a trained run, its baselines, and its figures.
+
+This is the only part of the pipeline that reads `pos` (ground truth): to
+score episodes, for the oracle baseline (labelled as such) and for plots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from p2v_jax import graph as graph_lib
+from p2v_jax import neighbors as nbr_lib
+from p2v_jax import plan2vec as p2v_lib
+from p2v_jax import planning
+from p2v_jax.data.dataset import TrajectoryDataset
+from p2v_jax.local_metric import LocalMetric, score_pairs
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalMetricGoalCost:
+  """SPTM 1-step: the local-metric score f(n, g) as the goal cost."""
+
+  metric: LocalMetric
+
+  def __call__(self, cand, goals, aux):
+    params, query_features, key_features = aux
+    query = jax.tree_util.tree_map(lambda f: f[cand], query_features)
+    key = jax.tree_util.tree_map(lambda f: f[goals][:, None], key_features)
+    return self.metric.combine(params, query, key)
+
+
+def position_cost(cand, goals, pos):
+  """Oracle: true straight-line distance (context only; uses ground truth)."""
+  return jnp.linalg.norm(pos[cand] - pos[goals][:, None], axis=-1)
+
+
+def atomic_save_npy(path: str, array: np.ndarray) -> None:
+  tmp = f"{path}.tmp-{os.getpid()}.npy"
+  np.save(tmp, array)
+  os.replace(tmp, path)
+
+
+def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
+                 metric: LocalMetric, lm_params, net, params, workdir: str,
+                 build_embedding) -> dict[str, Any]:
+  """Scores Plan2Vec and the baselines on the same graph and test pairs."""
+  c = config.eval
+  if ds.pos is None:
+    raise ValueError("clean-v1 evaluation needs ground-truth 'pos' in the "
+                     "dataset (used for scoring only)")
+  obs = jnp.asarray(ds.obs)
+  embedding = np.asarray(p2v_lib.embed_nodes(net, params, obs), np.float32)
+  atomic_save_npy(os.path.join(workdir, "embedding.npy"), embedding)
+  pairs = planning.test_pairs(ds.num_frames, c.episodes, c.seed)
+  starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
+  optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
+                                         ds.pos, c.success_radius)
+
+  def run(goal_cost, aux):
+    paths = np.asarray(planning.greedy_walks(
+        graph, aux, starts, goals, goal_cost=goal_cost, horizon=c.horizon))
+    return planning.evaluate(paths, pairs, ds.pos, optimal,
+                             c.success_radius), paths
+
+  main, paths = run(planning.embedding_cost, jnp.asarray(embedding))
+  baselines = {}
+  for name in c.baselines:
+    if name == "sptm_1step":
+      features = nbr_lib.encode_all(metric, lm_params, ds.obs)
+      baselines[name] = run(LocalMetricGoalCost(metric),
+                            (lm_params, *features))[0]["success_rate"]
+    elif name == "random":
+      rnet, rparams = build_embedding(config, ds.obs, config.seed + 1000)
+      remb = p2v_lib.embed_nodes(rnet, rparams, obs)
+      baselines[name] = run(planning.embedding_cost, remb)[0]["success_rate"]
+    elif name == "oracle":
+      baselines[name] = run(position_cost,
+                            jnp.asarray(ds.pos))[0]["success_rate"]
+    elif name == "dijkstra":
+      baselines[name] = float(np.mean(optimal <= c.horizon))
+    else:
+      raise ValueError(f"unknown baseline {name!r}")
+  atomic_save_npy(os.path.join(workdir, "eval_paths.npy"), paths[:20])
+  return {
+      "domain": config.layout, "obs": config.obs, "method": "plan2vec",
+      "protocol": "clean-v1", "seed": config.seed, **main,
+      "baselines": baselines,
+      "baseline_notes": {
+          "oracle": "greedy on true distance: uses ground truth, context only",
+          "dijkstra": "full search (fewest hops) on the same learned graph, "
+                      "success within the horizon",
+          "sptm_1step": "greedy on the local metric score f(n, g)",
+          "random": "Phi with untrained weights, same architecture"},
+  }
+
+
+def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
+                  metric: LocalMetric, lm_params, workdir: str) -> None:
+  """Paper figures 3a, 3c, 4, 5 and sample plans into workdir/figures/."""
+  from p2v_jax import viz  # matplotlib only when figures are asked for
+
+  out = os.path.join(workdir, "figures")
+  walls = np.asarray(ds.meta.get("walls", np.zeros((0, 2, 2))), np.float64)
+  if walls.size == 0:
+    walls = np.zeros((0, 2, 2))
+  rng = np.random.default_rng(0)
+  n = ds.num_frames
+  nxt = ds.next_index()
+  has = np.nonzero(nxt >= 0)[0]
+  near_a = rng.choice(has, min(3000, len(has)))
+  rand_a, rand_b = rng.integers(0, n, (2, 3000))
+  first = np.concatenate([near_a, rand_a]).astype(np.int32)
+  second = np.concatenate([nxt[near_a], rand_b]).astype(np.int32)
+  scores = score_pairs(metric, lm_params, ds.obs, first, second)
+  true_dist = np.linalg.norm(ds.pos[first] - ds.pos[second], axis=1)
+  viz.plot_local_metric_vs_distance(
+      os.path.join(out, "local_metric_vs_distance.png"), true_dist, scores,
+      threshold=config.graph.radius)
+  src, dst, _ = graph_lib.edge_list(graph)
+  viz.plot_graph(os.path.join(out, "graph.png"), ds.pos, src, dst,
+                 ds.traj_id[src] != ds.traj_id[dst], walls=walls)
+  embedding = np.load(os.path.join(workdir, "embedding.npy"))
+  goal = int(planning.test_pairs(n, 1, config.eval.seed)[0, 1])
+  value = np.linalg.norm(embedding - embedding[goal], axis=1)
+  viz.plot_value_map(os.path.join(out, "value_map.png"), ds.pos, value,
+                     ds.pos[goal], walls=walls,
+                     title="learned cost-to-go ||Phi(x) - Phi(g)||")
+  viz.plot_embedding(os.path.join(out, "embedding.png"), embedding, ds.pos,
+                     walls=walls)
+  paths = np.load(os.path.join(workdir, "eval_paths.npy"))[:8]
+  goals = planning.test_pairs(n, config.eval.episodes,
+                              config.eval.seed)[:len(paths), 1]
+  success, hops = planning.score_walks(paths, goals, ds.pos,
+                                       config.eval.success_radius)
+  trimmed = [p[:h + 1] if ok else p for p, ok, h in zip(paths, success, hops)]
+  viz.plot_plans(os.path.join(out, "plans.png"), ds.pos, trimmed, goals,
+                 success, walls=walls)

@@ -1,0 +1,231 @@
+"""The whole Plan2Vec pipeline for one config: `train_and_evaluate`.
+
+data -> local metric -> neighbour search -> graph -> Plan2Vec -> evaluation.
+Every stage leaves its result in the workdir (dataset.npz, orbax
+checkpoints, graph.npz, embedding.npy, results.json), so a run that is
+killed and started again with the same command resumes where it stopped and
+ends with the same numbers. Training reads only `obs`, `traj_id` and `t`;
+`pos` is given to evaluation and figures alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import optax
+
+from p2v_jax import evaluation
+from p2v_jax import graph as graph_lib
+from p2v_jax import local_metric as lm_lib
+from p2v_jax import neighbors as nbr_lib
+from p2v_jax import nets
+from p2v_jax import plan2vec as p2v_lib
+from p2v_jax.checkpoint import Checkpointer
+from p2v_jax.data import pairs as pairs_lib
+from p2v_jax.data.dataset import DataError, TrajectoryDataset, atomic_savez
+from p2v_jax.metrics import MetricWriter
+from p2v_jax.training import run_resumable
+
+DatasetFactory = Callable[[ml_collections.ConfigDict], TrajectoryDataset]
+
+
+def log(msg: str) -> None:
+  if jax.process_index() == 0:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def atomic_write_text(path: str, text: str) -> None:
+  tmp = f"{path}.tmp-{os.getpid()}"
+  with open(tmp, "w") as f:
+    f.write(text)
+  os.replace(tmp, path)
+
+
+def write_config(config: ml_collections.ConfigDict, workdir: str) -> None:
+  """Writes config.json; refuses a workdir that holds another config."""
+  path = os.path.join(workdir, "config.json")
+  text = config.to_json_best_effort(sort_keys=True, indent=2)
+  if os.path.exists(path):
+    with open(path) as f:
+      old = f.read()
+    if json.loads(old) != json.loads(text):
+      raise ValueError(f"{path}: this workdir holds a run of a different "
+                       "config; use a new --workdir or delete it")
+    return
+  atomic_write_text(path, text)
+
+
+def load_dataset(config, workdir: str,
+                 make_dataset: DatasetFactory | None) -> TrajectoryDataset:
+  if config.data_path:
+    return TrajectoryDataset.load(config.data_path)
+  path = os.path.join(workdir, "dataset.npz")
+  if os.path.exists(path):
+    return TrajectoryDataset.load(path)
+  if make_dataset is None:
+    raise DataError(f"{path}: no dataset; set config.data_path or pass "
+                    "make_dataset")
+  ds = make_dataset(config)
+  ds.save(path)
+  return ds
+
+
+def without_ground_truth(ds: TrajectoryDataset) -> TrajectoryDataset:
+  """The view of a dataset that training is allowed to see."""
+  return dataclasses.replace(ds, pos=None)
+
+
+def build_local_metric(config, obs: np.ndarray):
+  c = config.local_metric
+  if obs.ndim != 2:
+    raise ValueError(f"local metric for obs of shape {obs.shape[1:]} is not "
+                     "implemented (state input only)")
+  mean, std = obs.mean(0), obs.std(0)
+  net, params = nets.init_network(
+      lambda rngs: nets.StatePairMetric(
+          obs.shape[1], mean, std, embed=c.embed, hidden=tuple(c.hidden),
+          rngs=rngs), config.seed)
+  return lm_lib.LocalMetric(net, c.loss), params
+
+
+def build_embedding(config, obs: np.ndarray, seed: int):
+  c = config.plan2vec
+  mean, std = obs.mean(0), obs.std(0)
+  return nets.init_network(
+      lambda rngs: nets.StateEmbedding(
+          obs.shape[1], mean, std, hidden=tuple(c.hidden), latent=c.latent,
+          rngs=rngs), seed)
+
+
+def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
+                       writer: MetricWriter):
+  """Trains on 90 % of the trajectories; accuracy on the held-out rest."""
+  c = config.local_metric
+  train_ids, held_ids = pairs_lib.split_trajectories(
+      train_ds, c.holdout_fraction, config.seed)
+  tables = pairs_lib.build_pair_tables(train_ds, train_ids, c.max_k)
+  metric, params = build_local_metric(config, train_ds.obs)
+  optimizer = optax.adam(c.learning_rate)
+  state = lm_lib.init_state(params, optimizer)
+  chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
+                                  c.steps_per_call, config.seed)
+  data = lm_lib.PairData.from_tables(train_ds.obs, tables)
+  ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "local_metric"))
+  state = run_resumable(
+      stage="local_metric", state=state,
+      chunk_fn=lambda s: chunk(s, data), total_steps=c.steps,
+      steps_per_call=c.steps_per_call, checkpointer=ckpt, writer=writer,
+      checkpoint_every=c.checkpoint_every, quiet=config.quiet)
+  ckpt.close()
+  held_tables = pairs_lib.build_pair_tables(
+      train_ds, held_ids, c.max_k, identical_tol=tables.identical_tol)
+  ev = pairs_lib.evaluation_pairs(train_ds, held_tables,
+                                  c.eval_pairs_per_class, config.seed + 1)
+  scores = lm_lib.score_pairs(metric, state.params, train_ds.obs,
+                              ev["first"], ev["second"])
+  accuracy = lm_lib.accuracy_by_class(scores, ev["label"], ev["code"],
+                                      c.max_k)
+  accuracy["identical_fraction_of_steps"] = float(
+      np.mean(tables.pos_label == 0))
+  return metric, state.params, accuracy
+
+
+def build_graph(config, metric, params, train_ds: TrajectoryDataset,
+                workdir: str) -> tuple[graph_lib.Graph, float]:
+  """Neighbour search over all pairs, cached in workdir/graph.npz."""
+  c = config.graph
+  path = os.path.join(workdir, "graph.npz")
+  seconds = float("nan")
+  if os.path.exists(path):
+    with np.load(path, allow_pickle=False) as f:
+      idx, score, valid = f["idx"], f["score"], f["valid"]
+  else:
+    forced = nbr_lib.trajectory_neighbors(train_ds.prev_index(),
+                                          train_ds.next_index())
+    out = nbr_lib.search_neighbors(
+        metric, params, train_ds.obs, forced, num_neighbors=c.num_neighbors,
+        radius=c.radius, chunk_size=c.chunk_size, key_block=c.key_block,
+        progress=not config.quiet)
+    idx, score, valid, seconds = (out["idx"], out["score"], out["valid"],
+                                  out["seconds"])
+    atomic_savez(path, idx=idx, score=score, valid=valid)
+  return graph_lib.from_neighbors(idx, score, valid, c.min_cost), seconds
+
+
+def train_plan2vec(config, train_ds: TrajectoryDataset,
+                   graph: graph_lib.Graph, workdir: str,
+                   writer: MetricWriter):
+  c = config.plan2vec
+  net, params = build_embedding(config, train_ds.obs, config.seed + 7)
+  optimizer = optax.adam(c.learning_rate)
+  state = p2v_lib.init_state(params, optimizer)
+  chunk = p2v_lib.make_train_chunk(
+      net, optimizer, uniform_batch=c.uniform_batch,
+      rollout_agents=c.rollout_agents, rollout_horizon=c.rollout_horizon,
+      epsilon=c.epsilon, her_fraction=c.her_fraction,
+      target_tau=c.target_tau, steps_per_call=c.steps_per_call,
+      seed=config.seed, huber_delta=c.huber_delta)
+  obs = jnp.asarray(train_ds.obs)
+  ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
+  state = run_resumable(
+      stage="plan2vec", state=state,
+      chunk_fn=lambda s: chunk(s, obs, graph), total_steps=c.steps,
+      steps_per_call=c.steps_per_call, checkpointer=ckpt, writer=writer,
+      checkpoint_every=c.checkpoint_every, quiet=config.quiet)
+  ckpt.close()
+  return net, state.params
+
+
+def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
+                       make_dataset: DatasetFactory | None = None
+                       ) -> dict[str, Any]:
+  """Runs (or resumes) the pipeline; writes and returns results.json."""
+  os.makedirs(workdir, exist_ok=True)
+  write_config(config, workdir)
+  writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
+  timings = {}
+
+  def timed(name, fn):
+    start = time.perf_counter()
+    out = fn()
+    timings[name] = round(time.perf_counter() - start, 3)
+    log(f"[{name}] done in {timings[name]:.1f}s")
+    return out
+
+  ds = timed("data", lambda: load_dataset(config, workdir, make_dataset))
+  train_ds = without_ground_truth(ds)
+  log(f"[data] {ds.num_frames} frames, "
+      f"{len(np.unique(ds.traj_id))} trajectories")
+  metric, lm_params, accuracy = timed(
+      "local_metric", lambda: train_local_metric(config, train_ds, workdir,
+                                                 writer))
+  log(f"[local_metric] held-out accuracy {accuracy}")
+  graph, search_seconds = timed(
+      "graph", lambda: build_graph(config, metric, lm_params, train_ds,
+                                   workdir))
+  graph_stats = graph_lib.summary(graph, train_ds.traj_id)
+  graph_stats["search_seconds"] = search_seconds
+  log(f"[graph] {graph_stats}")
+  net, params = timed(
+      "plan2vec", lambda: train_plan2vec(config, train_ds, graph, workdir,
+                                         writer))
+  results = timed("eval", lambda: evaluation.evaluate_run(
+      config, ds, graph, metric, lm_params, net, params, workdir,
+      build_embedding))
+  results.update(graph=graph_stats, local_metric=accuracy,
+                 timings_s=dict(timings, total=round(sum(timings.values()),
+                                                      3)))
+  atomic_write_text(os.path.join(workdir, "results.json"),
+                    json.dumps(results, indent=2, sort_keys=True))
+  if config.figures:
+    evaluation.write_figures(config, ds, graph, metric, lm_params, workdir)
+  return results

@@ -1,0 +1,225 @@
+"""Plan2Vec value iteration on the learned graph (paper §4.2, Alg. 2).
+
+Phi embeds observations; V(x, g) = ||Phi(x) - Phi(g)|| is the learned
+cost-to-go. Each train step regresses V(x, g) onto a Bellman optimality
+target over x's graph neighbours,
+
+    target = min_n [ cost(x, n) + V_target(n, g) ],   V(g, g) = 0,
+
+where cost is the learned local-metric score of the edge and V_target uses a
+soft-updated target network whose embeddings of all nodes are cached at the
+start of every jitted chunk. (x, g) pairs come from uniform sampling and
+from epsilon-greedy rollouts on the graph (inside `lax.scan`) with
+hindsight goal relabelling.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import nnx, struct
+
+from p2v_jax.graph import Graph
+from p2v_jax.nets import Network
+
+
+def safe_norm(x: jax.Array, axis: int = -1) -> jax.Array:
+  """Euclidean norm with a finite (zero) gradient at x = 0."""
+  sq = jnp.sum(x**2, axis=axis)
+  safe = jnp.where(sq > 0, sq, 1.0)
+  return jnp.where(sq > 0, jnp.sqrt(safe), 0.0)
+
+
+def bellman_target(target_nbr_emb: jax.Array, target_goal_emb: jax.Array,
+                   edge_cost: jax.Array, edge_mask: jax.Array,
+                   at_goal: jax.Array) -> jax.Array:
+  """Optimality backup for one (x, g): min over x's K neighbours.
+
+  Args:
+    target_nbr_emb: [K, d] target-network embeddings of x's neighbours.
+    target_goal_emb: [d] target-network embedding of g.
+    edge_cost: [K] learned step costs cost(x, n).
+    edge_mask: [K] which neighbour slots are real edges.
+    at_goal: [] bool, x is g (then the target is 0).
+
+  Returns:
+    [] the target, under stop_gradient. A node with no valid edge gets
+    +inf, which `bellman_residual` treats as "no update".
+  """
+  if (target_nbr_emb.ndim, target_goal_emb.ndim, edge_cost.ndim,
+      edge_mask.ndim, at_goal.ndim) != (2, 1, 1, 1, 0):
+    raise ValueError("bellman_target expects ranks [K,d], [d], [K], [K], []")
+  to_go = safe_norm(target_nbr_emb - target_goal_emb[None])
+  q = jnp.where(edge_mask, edge_cost + to_go, jnp.inf)
+  return jax.lax.stop_gradient(jnp.where(at_goal, 0.0, jnp.min(q)))
+
+
+def bellman_residual(x_emb: jax.Array, goal_emb: jax.Array,
+                     target: jax.Array) -> jax.Array:
+  """V(x, g) - target for one transition; 0 where the target is +inf.
+
+  Args:
+    x_emb, goal_emb: [d] online embeddings (gradients flow through both).
+    target: [] from `bellman_target`.
+  """
+  if x_emb.ndim != 1 or goal_emb.ndim != 1 or target.ndim != 0:
+    raise ValueError("bellman_residual expects ranks [d], [d], []")
+  value = safe_norm(x_emb - goal_emb)
+  return jnp.where(jnp.isfinite(target), value - jnp.where(
+      jnp.isfinite(target), target, 0.0), 0.0)
+
+
+def greedy_step(node: jax.Array, goal_emb: jax.Array, node_emb: jax.Array,
+                graph: Graph) -> jax.Array:
+  """The neighbour of `node` whose embedding is closest to the goal's.
+
+  Args:
+    node: [] int32 current node.
+    goal_emb: [d] embedding of the goal.
+    node_emb: [N, d] embeddings of all nodes.
+    graph: the learned graph.
+
+  Returns:
+    [] int32 next node (the node itself if it has no edge).
+  """
+  cand = graph.idx[node]
+  dist = jnp.where(graph.mask[node],
+                   safe_norm(node_emb[cand] - goal_emb[None]), jnp.inf)
+  return cand[jnp.argmin(dist)]
+
+
+@struct.dataclass
+class Plan2VecState:
+  params: nnx.State
+  target_params: nnx.State
+  opt_state: optax.OptState
+  step: jax.Array  # int32 []
+
+
+def init_state(params: nnx.State,
+               optimizer: optax.GradientTransformation) -> Plan2VecState:
+  return Plan2VecState(
+      params=params, target_params=jax.tree_util.tree_map(jnp.copy, params),
+      opt_state=optimizer.init(params), step=jnp.zeros((), jnp.int32))
+
+
+def embed_all(net: Network, params, obs: jax.Array,
+              chunk_size: int = 8192) -> jax.Array:
+  """Phi of every node, via `lax.map` over fixed chunks: [N, d]."""
+  n = obs.shape[0]
+  pad = (-n) % chunk_size if n > chunk_size else 0
+  size = chunk_size if n > chunk_size else n
+  padded = jnp.concatenate([obs, jnp.repeat(obs[:1], pad, axis=0)])
+  blocks = padded.reshape(-1, size, *obs.shape[1:])
+  emb = jax.lax.map(lambda b: net.bind(params)(b), blocks)
+  return emb.reshape(-1, emb.shape[-1])[:n]
+
+
+def rollout_pairs(key: jax.Array, node_emb: jax.Array, graph: Graph,
+                  num_agents: int, horizon: int, epsilon: float,
+                  her_fraction: float) -> tuple[jax.Array, jax.Array]:
+  """Epsilon-greedy rollouts on the graph with hindsight relabelling.
+
+  Agents start at random nodes with random goals and walk `horizon` steps,
+  greedy on `node_emb` (the cached target embeddings). Each visited state
+  keeps its goal, or with probability `her_fraction` takes a state its own
+  rollout reaches later as the goal.
+
+  Returns:
+    (x, g): int32 [horizon * num_agents] each.
+  """
+  n = graph.num_nodes
+  k_start, k_goal, k_walk, k_her, k_off = jax.random.split(key, 5)
+  starts = jax.random.randint(k_start, (num_agents,), 0, n)
+  goals = jax.random.randint(k_goal, (num_agents,), 0, n)
+  step_fn = jax.vmap(greedy_step, in_axes=(0, 0, None, None))
+
+  def walk(nodes, step_key):
+    k_eps, k_pick = jax.random.split(step_key)
+    greedy = step_fn(nodes, node_emb[goals], node_emb, graph)
+    # a uniformly random valid edge: random scores, invalid slots at +inf
+    noise = jax.random.uniform(k_pick, graph.mask[nodes].shape)
+    slot = jnp.argmin(jnp.where(graph.mask[nodes], noise, jnp.inf), axis=1)
+    rand = jnp.take_along_axis(graph.idx[nodes], slot[:, None], 1)[:, 0]
+    explore = jax.random.uniform(k_eps, (num_agents,)) < epsilon
+    nxt = jnp.where(explore, rand, greedy)
+    return nxt, nodes
+
+  last, visited = jax.lax.scan(walk, starts,
+                               jax.random.split(k_walk, horizon))
+  path = jnp.concatenate([visited, last[None]])  # [horizon + 1, A]
+  t = jnp.arange(horizon)[:, None]
+  u = jax.random.uniform(k_off, (horizon, num_agents))
+  future = jnp.minimum(t + 1 + jnp.floor(u * (horizon - t)).astype(jnp.int32),
+                       horizon)
+  her_goal = jnp.take_along_axis(path, future, axis=0)
+  use_her = jax.random.uniform(k_her, (horizon, num_agents)) < her_fraction
+  g = jnp.where(use_her, her_goal, goals[None])
+  return visited.reshape(-1), g.reshape(-1)
+
+
+def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
+                     *, uniform_batch: int, rollout_agents: int,
+                     rollout_horizon: int, epsilon: float,
+                     her_fraction: float, target_tau: float,
+                     steps_per_call: int, seed: int, huber_delta: float):
+  """Returns jitted `chunk(state, obs [N,...], graph) -> (state, metrics)`.
+
+  The target network's embeddings of all N nodes are computed once per call
+  and reused by the `steps_per_call` steps of the scan (the cache refresh
+  period). Randomness is `fold_in(key(seed), step)`.
+  """
+  base_key = jax.random.key(seed)
+  example_target = jax.vmap(bellman_target)
+  example_residual = jax.vmap(bellman_residual)
+
+  def loss_fn(params, obs_x, obs_g, target):
+    model = net.bind(params)
+    residual = example_residual(model(obs_x), model(obs_g), target)
+    return jnp.mean(optax.huber_loss(residual, delta=huber_delta)), residual
+
+  def one_step(state: Plan2VecState, obs, graph: Graph,
+               target_emb: jax.Array):
+    key = jax.random.fold_in(base_key, state.step)
+    k_x, k_g, k_roll = jax.random.split(key, 3)
+    n = graph.num_nodes
+    x_u = jax.random.randint(k_x, (uniform_batch,), 0, n)
+    g_u = jax.random.randint(k_g, (uniform_batch,), 0, n)
+    x_r, g_r = rollout_pairs(k_roll, target_emb, graph, rollout_agents,
+                             rollout_horizon, epsilon, her_fraction)
+    x = jnp.concatenate([x_u, x_r])
+    g = jnp.concatenate([g_u, g_r])
+    target = example_target(target_emb[graph.idx[x]], target_emb[g],
+                            graph.cost[x], graph.mask[x], x == g)
+    (loss, residual), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        state.params, obs[x], obs[g], target)
+    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    target_params = optax.incremental_update(params, state.target_params,
+                                             target_tau)
+    state = state.replace(params=params, target_params=target_params,
+                          opt_state=opt_state, step=state.step + 1)
+    finite = jnp.isfinite(target)
+    metrics = {"plan2vec/loss": loss,
+               "plan2vec/abs_residual": jnp.mean(jnp.abs(residual)),
+               "plan2vec/mean_target": jnp.sum(jnp.where(finite, target, 0))
+                                       / jnp.maximum(jnp.sum(finite), 1)}
+    return state, metrics
+
+  def chunk(state: Plan2VecState, obs: jax.Array, graph: Graph):
+    target_emb = jax.lax.stop_gradient(
+        embed_all(net, state.target_params, obs))
+    state, metrics = jax.lax.scan(
+        lambda s, _: one_step(s, obs, graph, target_emb), state, None,
+        length=steps_per_call)
+    return state, jax.tree_util.tree_map(jnp.mean, metrics)
+
+  return jax.jit(chunk, donate_argnums=0)
+
+
+def embed_nodes(net: Network, params: Any, obs: jax.Array) -> jax.Array:
+  """Jitted Phi of every node, for evaluation: float32 [N, d]."""
+  return jax.jit(lambda p, o: embed_all(net, p, o))(params, obs)
