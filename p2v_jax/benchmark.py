@@ -60,6 +60,9 @@ class Settings:
       `allpairs_repeats` instead).
     seed: seed of the data, the networks and the query pairs.
     matmul_size: side of the square f32 matmul.
+    matmul_min_repeats: the matmul gets at least this many steady calls
+      (they are cheap, and its best call is the ceiling every fraction is
+      measured against).
     lm_batch: local-metric train batch.
     lm_steps_per_call: train steps per jitted local-metric chunk.
     lm_train_steps: further local-metric training (untimed) before the
@@ -80,6 +83,7 @@ class Settings:
   repeats: int = 3
   seed: int = 0
   matmul_size: int = 2048
+  matmul_min_repeats: int = 5
   lm_batch: int = 256
   lm_steps_per_call: int = 100
   lm_train_steps: int = 3000
@@ -416,7 +420,9 @@ def run_all(settings: Settings,
     if log is not None:
       log(f"[benchmark] {entry['name']} done")
 
-  record(bench_matmul(settings.matmul_size, settings.repeats, settings.seed))
+  record(bench_matmul(settings.matmul_size,
+                      max(settings.repeats, settings.matmul_min_repeats),
+                      settings.seed))
   _make_data(ctx)
   record(bench_local_metric_train(ctx))
   allpairs = bench_allpairs(ctx)

@@ -1,0 +1,63 @@
+r"""Runs navigation configs over several seeds and tabulates clean-v1 results.
+
+  python -m experiments.sweep --configs=open_room_state,table_state,c_maze_state \
+      --seeds=0,1,2 --out=workdirs/sweep [--override=data.n_rollouts=100]
+
+Each (config, seed) runs in OUT/<config>[<tag>]/seed<k> (resumable: finished
+runs are read back, not recomputed). Writes OUT/summary.json and prints a
+markdown table of mean ± std over seeds.
+"""
+
+import json
+import os
+
+from absl import app
+from absl import flags
+from absl import logging
+
+from experiments import run as run_lib
+from experiments.configs import nav
+from p2v_jax import pipeline
+from p2v_jax import sweep as sweep_lib
+
+_CONFIGS = flags.DEFINE_list("configs", ["c_maze_state"], "nav.py args.")
+_SEEDS = flags.DEFINE_list("seeds", ["0", "1", "2"], "Training seeds.")
+_OUT = flags.DEFINE_string("out", None, "Output folder.")
+_OVERRIDE = flags.DEFINE_multi_string(
+    "override", [], "dotted.key=value applied to every config.")
+_TAG = flags.DEFINE_string("tag", "", "Suffix of the per-config folders.")
+flags.mark_flags_as_required(["out"])
+
+
+def main(argv):
+  del argv
+  logging.set_verbosity(logging.WARNING)
+  rows = []
+  for arg in _CONFIGS.value:
+    for seed in map(int, _SEEDS.value):
+      config = nav.get_config(arg)
+      config.seed = seed
+      config.quiet = True
+      sweep_lib.apply_overrides(config, _OVERRIDE.value)
+      workdir = os.path.join(_OUT.value, arg + _TAG.value, f"seed{seed}")
+      results = sweep_lib.read_results(workdir)
+      if results is None:
+        results = pipeline.train_and_evaluate(config, workdir,
+                                              run_lib.make_dataset)
+      rows.append(dict(config=arg, tag=_TAG.value, seed=seed, **results))
+      print(f"{arg}{_TAG.value} seed {seed}: success "
+            f"{results['success_rate']:.3f} path_ratio "
+            f"{results['path_ratio']:.3f} total "
+            f"{results['timings_s']['total']:.1f}s", flush=True)
+  summary = sweep_lib.summarize(rows)
+  os.makedirs(_OUT.value, exist_ok=True)
+  path = os.path.join(_OUT.value, f"summary{_TAG.value}.json")
+  with open(path + ".tmp", "w") as f:
+    json.dump({"rows": rows, "summary": summary}, f, indent=2)
+  os.replace(path + ".tmp", path)
+  print(sweep_lib.markdown(summary, _OVERRIDE.value))
+  return 0
+
+
+if __name__ == "__main__":
+  app.run(main)

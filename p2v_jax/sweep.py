@@ -1,0 +1,85 @@
+"""Helpers for multi-seed sweeps: overrides, resume, mean ± std tables."""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import ml_collections
+import numpy as np
+
+
+def apply_overrides(config: ml_collections.ConfigDict,
+                    overrides: list[str]) -> None:
+  """Applies `a.b=value` strings; values parsed as JSON when they parse."""
+  for item in overrides:
+    key, _, raw = item.partition("=")
+    if not _:
+      raise ValueError(f"override {item!r} is not key=value")
+    try:
+      value = json.loads(raw)
+    except json.JSONDecodeError:
+      value = raw
+    *parents, leaf = key.split(".")
+    node = config
+    for p in parents:
+      node = node[p]
+    if leaf not in node:
+      raise ValueError(f"override {item!r}: unknown config key {key!r}")
+    node[leaf] = type(node[leaf])(value) if not isinstance(
+        node[leaf], tuple) else tuple(value)
+
+
+def read_results(workdir: str) -> dict[str, Any] | None:
+  path = os.path.join(workdir, "results.json")
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
+def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+  """Mean ± std over seeds per config, for success, path ratio, time."""
+  out = []
+  for config in dict.fromkeys(r["config"] + r["tag"] for r in rows):
+    sel = [r for r in rows if r["config"] + r["tag"] == config]
+    entry = {"config": config, "seeds": [r["seed"] for r in sel],
+             "nodes": sel[0]["graph"]["nodes"]}
+    for key, get in (
+        ("success_rate", lambda r: r["success_rate"]),
+        ("path_ratio", lambda r: r["path_ratio"]),
+        ("total_s", lambda r: r["timings_s"]["total"]),
+        ("local_metric_accuracy", lambda r: r["local_metric"]["accuracy"]),
+    ):
+      vals = np.array([get(r) for r in sel], float)
+      entry[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)),
+                    "min": float(np.min(vals)), "max": float(np.max(vals))}
+    for name in sel[0].get("baselines", {}):
+      vals = np.array([r["baselines"][name] for r in sel], float)
+      entry[f"baseline_{name}"] = {"mean": float(vals.mean()),
+                                   "std": float(vals.std())}
+    out.append(entry)
+  return out
+
+
+def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
+  names = sorted({k[len("baseline_"):] for e in summary for k in e
+                  if k.startswith("baseline_")})
+  head = ["config", "nodes", "seeds", "success", "min", "path_ratio",
+          "total s", "lm acc"] + names
+  lines = ["| " + " | ".join(head) + " |",
+           "|" + "---|" * len(head)]
+  for e in summary:
+    fmt = lambda d: f"{d['mean']:.3f} ± {d['std']:.3f}"
+    cells = [e["config"], str(e["nodes"]), str(len(e["seeds"])),
+             fmt(e["success_rate"]), f"{e['success_rate']['min']:.3f}",
+             f"{e['path_ratio']['mean']:.3f}",
+             f"{e['total_s']['mean']:.1f}",
+             f"{e['local_metric_accuracy']['mean']:.3f}"]
+    cells += [f"{e['baseline_' + n]['mean']:.3f}" if "baseline_" + n in e
+              else "" for n in names]
+    lines.append("| " + " | ".join(cells) + " |")
+  if overrides:
+    lines.append(f"\noverrides: {' '.join(overrides)}")
+  return "\n".join(lines)
