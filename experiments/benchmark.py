@@ -14,13 +14,19 @@ import tempfile
 from absl import app
 from absl import flags
 
+from experiments import common
+from experiments.configs import nav
 from p2v_jax import benchmark
+from p2v_jax import pipeline
 
 _OUT = flags.DEFINE_string("out", None, "Output .json path.")
 _N = flags.DEFINE_integer("n", 10000, "State points (n // 10 rollouts).")
 _LAYOUT = flags.DEFINE_string("layout", "c_maze", "Layout name or path.")
 _REPEATS = flags.DEFINE_integer("repeats", 3, "Steady-state calls per piece.")
 _SMOKE = flags.DEFINE_bool("smoke", False, "Small, fast settings.")
+_PIPELINE = flags.DEFINE_bool(
+    "pipeline", True, "Also time one whole c_maze_state pipeline run "
+    "(~1 min; the smoke config with --smoke).")
 flags.mark_flag_as_required("out")
 
 
@@ -34,8 +40,20 @@ def main(argv):
   else:
     settings = benchmark.Settings(n=_N.value, layout=_LAYOUT.value,
                                   repeats=_REPEATS.value)
+  dataset = common.make_dataset(common.nav_data_config(
+      settings.layout, max(settings.n // 10, 1), settings.seed))
+
+  def run_pipeline():
+    arg = "c_maze_state,smoke" if _SMOKE.value else "c_maze_state"
+    config = nav.get_config(arg)
+    config.quiet, config.figures = True, False
+    with tempfile.TemporaryDirectory() as workdir:
+      return pipeline.train_and_evaluate(config, workdir, common.make_dataset)
+
   entries = benchmark.run_all(
-      settings, log=lambda line: print(line, file=sys.stderr, flush=True))
+      settings, dataset,
+      log=lambda line: print(line, file=sys.stderr, flush=True),
+      run_pipeline=run_pipeline if _PIPELINE.value else None)
   path = os.path.abspath(_OUT.value)
   folder = os.path.dirname(path)
   os.makedirs(folder, exist_ok=True)

@@ -17,21 +17,13 @@ from absl import flags
 from absl import logging
 from ml_collections import config_flags
 
+from experiments.common import make_dataset
 from p2v_jax.data.dataset import DataError
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.",
                                           lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
 flags.mark_flags_as_required(["config", "workdir"])
-
-
-def make_dataset(config):
-  """Navigation data from the MuJoCo generator (the only mujoco user)."""
-  from data_gen import layouts, navigation  # pylint: disable=import-outside-toplevel
-  seed = config.seed if config.data.seed < 0 else config.data.seed
-  return navigation.generate(
-      layouts.load_layout(config.layout), n_rollouts=config.data.n_rollouts,
-      rollout_len=config.data.rollout_len, seed=seed, obs=config.obs)
 
 
 def main(argv):

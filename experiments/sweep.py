@@ -15,7 +15,7 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments import run as run_lib
+from experiments.common import make_dataset
 from experiments.configs import nav
 from p2v_jax import pipeline
 from p2v_jax import sweep as sweep_lib
@@ -43,8 +43,8 @@ def main(argv):
       results = sweep_lib.read_results(workdir)
       if results is None:
         results = pipeline.train_and_evaluate(config, workdir,
-                                              run_lib.make_dataset)
-      rows.append(dict(config=arg, tag=_TAG.value, seed=seed, **results))
+                                              make_dataset)
+      rows.append(dict(results, config=arg, tag=_TAG.value))
       print(f"{arg}{_TAG.value} seed {seed}: success "
             f"{results['success_rate']:.3f} path_ratio "
             f"{results['path_ratio']:.3f} total "

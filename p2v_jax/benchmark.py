@@ -30,8 +30,6 @@ import optax
 import scipy.sparse.csgraph
 from flax import nnx
 
-from data_gen import layouts as layouts_lib
-from data_gen import navigation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm
 from p2v_jax import neighbors
@@ -55,7 +53,7 @@ class Settings:
   Attributes:
     n: number of state points wanted; the data has n // 10 rollouts of 10
       frames (at least one rollout).
-    layout: layout name or path, for `layouts.load_layout`.
+    layout: layout name or path (used by the binary to generate the data).
     repeats: steady-state calls per timed piece (the all-pairs search uses
       `allpairs_repeats` instead).
     seed: seed of the data, the networks and the query pairs.
@@ -90,7 +88,7 @@ class Settings:
   num_neighbors: int = 128
   radius: float = 1.0
   allpairs_repeats: int = 1
-  p2v_latent: int = 16
+  p2v_latent: int = 64
   p2v_uniform_batch: int = 256
   p2v_rollout_agents: int = 32
   p2v_rollout_horizon: int = 8
@@ -208,14 +206,6 @@ class _Context:
   p2v_params: Any = None
 
 
-def _make_data(ctx: _Context) -> None:
-  s = ctx.settings
-  layout = layouts_lib.load_layout(s.layout)
-  ctx.dataset = navigation.generate(
-      layout, n_rollouts=max(s.n // ROLLOUT_LEN, 1), rollout_len=ROLLOUT_LEN,
-      seed=s.seed)
-
-
 def bench_local_metric_train(ctx: _Context) -> Entry:
   """Times the jitted local-metric chunk, then trains on (untimed)."""
   s, ds = ctx.settings, ctx.dataset
@@ -297,8 +287,8 @@ def bench_plan2vec(ctx: _Context) -> Entry:
       net, optimizer, uniform_batch=s.p2v_uniform_batch,
       rollout_agents=s.p2v_rollout_agents,
       rollout_horizon=s.p2v_rollout_horizon, epsilon=0.2, her_fraction=0.5,
-      target_tau=0.05, steps_per_call=s.p2v_steps_per_call, seed=s.seed,
-      huber_delta=1.0)
+      target_tau=1.0, steps_per_call=s.p2v_steps_per_call, refresh_every=1,
+      seed=s.seed, huber_delta=1.0)
   obs_d = jnp.asarray(obs)
   state = p2v.init_state(params, optimizer)
   first, steady, compile_s, state = time_chunks(
@@ -312,7 +302,9 @@ def bench_plan2vec(ctx: _Context) -> Entry:
   # neighbour distance, in the rollouts and in the Bellman targets.
   distances = (s.p2v_rollout_agents * s.p2v_rollout_horizon + batch) * k
   per_step = 3 * forward * 2 * batch + 3 * s.p2v_latent * distances
-  per_call = n * forward + s.p2v_steps_per_call * per_step
+  # refresh_every=1: the target embeddings of all n nodes are recomputed
+  # every step, as in the default config.
+  per_call = s.p2v_steps_per_call * (n * forward + per_step)
   calls_per_s = 1.0 / steady
   return dict(
       name="plan2vec_update_state", n=n, batch=batch,
@@ -321,8 +313,8 @@ def bench_plan2vec(ctx: _Context) -> Entry:
       flops_per_call=per_call, achieved_gflops=calls_per_s * per_call / 1e9,
       flops_note=(
           f"approximate: Phi forward = {forward} matmul FLOPs per point "
-          f"(2*in*out per Linear); per call one target forward over all "
-          f"{n} nodes, plus per step forward + backward ~ 3 x forward on "
+          f"(2*in*out per Linear); per step one target forward over all "
+          f"{n} nodes, plus forward + backward ~ 3 x forward on "
           f"x and g for {batch} pairs, plus 3 * latent FLOPs for each of "
           f"the {distances} neighbour distances (rollouts and Bellman "
           "targets); gathers, Adam and the target update not counted"),
@@ -401,18 +393,37 @@ def _plain(value: Any) -> Any:
   return value
 
 
-def run_all(settings: Settings,
-            log: Callable[[str], None] | None = None) -> list[Entry]:
+def bench_pipeline(run_pipeline: Callable[[], dict[str, Any]]) -> Entry:
+  """One whole pipeline run (data .. evaluation), timed by its own stages."""
+  start = time.perf_counter()
+  results = run_pipeline()
+  wall = time.perf_counter() - start
+  return {"name": "pipeline_state", "wall_s": wall,
+          "stage_s": results["timings_s"],
+          "nodes": results["graph"]["nodes"],
+          "success_rate": results["success_rate"],
+          "path_ratio": results["path_ratio"],
+          "device": jax.devices()[0].platform, "repeats": 1}
+
+
+def run_all(settings: Settings, dataset: Any,
+            log: Callable[[str], None] | None = None,
+            run_pipeline: Callable[[], dict[str, Any]] | None = None
+            ) -> list[Entry]:
   """Runs every benchmark; returns the entries in pipeline order.
 
   Args:
     settings: what to run.
+    dataset: the TrajectoryDataset of state frames to benchmark on (the
+      binary generates it with data_gen; this module never imports mujoco).
     log: optional progress callback, given one line per finished entry.
+    run_pipeline: optional callable running a whole pipeline and returning
+      its results.json dict; adds a `pipeline_state` entry.
 
   Returns:
-    One dict per entry of REQUIRED_NAMES.
+    One dict per entry of REQUIRED_NAMES (plus `pipeline_state`).
   """
-  ctx = _Context(settings)
+  ctx = _Context(settings, dataset=dataset)
   entries = []
 
   def record(entry: Entry) -> None:
@@ -423,7 +434,6 @@ def run_all(settings: Settings,
   record(bench_matmul(settings.matmul_size,
                       max(settings.repeats, settings.matmul_min_repeats),
                       settings.seed))
-  _make_data(ctx)
   record(bench_local_metric_train(ctx))
   allpairs = bench_allpairs(ctx)
   allpairs["fraction_of_matmul"] = (allpairs["achieved_gflops"]
@@ -433,6 +443,8 @@ def run_all(settings: Settings,
   greedy, dijkstra = bench_greedy_and_dijkstra(ctx)
   record(greedy)
   record(dijkstra)
+  if run_pipeline is not None:
+    record(bench_pipeline(run_pipeline))
   return entries
 
 

@@ -35,6 +35,38 @@ def from_neighbors(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
                mask=jnp.asarray(valid, bool))
 
 
+def symmetrize(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
+               max_degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """Adds the reverse of every edge (the union of i->j and j->i).
+
+  A pair scored from both sides keeps its lower score. Rows keep at most
+  `max_degree` edges, lowest scores first. Host arrays in, host arrays out,
+  in the layout of `neighbors.search_neighbors`.
+  """
+  n, _ = idx.shape
+  src = np.repeat(np.arange(n), idx.shape[1]).reshape(idx.shape)[valid]
+  dst, sc = idx[valid], score[valid]
+  src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
+  sc = np.concatenate([sc, sc])
+  order = np.lexsort((sc, dst, src))  # by src, then dst, then score
+  src, dst, sc = src[order], dst[order], sc[order]
+  first = np.ones(len(src), bool)
+  first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+  src, dst, sc = src[first], dst[first], sc[first]
+  order = np.lexsort((sc, src))
+  src, dst, sc = src[order], dst[order], sc[order]
+  start = np.searchsorted(src, np.arange(n))
+  slot = np.arange(len(src)) - start[src]
+  keep = slot < max_degree
+  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], max_degree, 1)
+  out_score = np.full((n, max_degree), np.inf, np.float32)
+  out_valid = np.zeros((n, max_degree), bool)
+  out_idx[src[keep], slot[keep]] = dst[keep]
+  out_score[src[keep], slot[keep]] = sc[keep]
+  out_valid[src[keep], slot[keep]] = True
+  return out_idx, out_score, out_valid
+
+
 def edge_list(graph: Graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
   """(src, dst, cost) of the valid edges, host arrays of length E."""
   idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))

@@ -3,7 +3,8 @@
 Every node is encoded once (`metric.encode` -> query and key features); the
 all-pairs pass then scores fixed-shape chunks of C query rows against all N
 keys, so the whole pass compiles once (the last chunk is padded). Each row
-keeps up to K neighbours with score <= radius (smallest scores first) and
+keeps up to K neighbours with min_score <= score <= radius (smallest
+scores first; min_score > -inf gives the paper's band f in N(1, eps)) and
 always keeps its trajectory-adjacent frames.
 """
 
@@ -45,7 +46,9 @@ def _jitted_encode(metric: LocalMetric):
 
 def select_neighbors(scores: jax.Array, query_idx: jax.Array,
                      forced: jax.Array, num_neighbors: int,
-                     radius: float) -> tuple[jax.Array, jax.Array, jax.Array]:
+                     radius: float, min_score: float = -np.inf,
+                     min_neighbors: int = 0, fallback_radius: float = -np.inf
+                     ) -> tuple[jax.Array, jax.Array, jax.Array]:
   """Picks neighbours of C query rows from their scores against N nodes.
 
   Args:
@@ -56,6 +59,10 @@ def select_neighbors(scores: jax.Array, query_idx: jax.Array,
       -1 for none.
     num_neighbors: K, the most neighbours a row keeps.
     radius: keep only scores <= radius (forced nodes are always kept).
+    min_score: and only scores >= min_score (a band, e.g. 1 +- eps).
+    min_neighbors, fallback_radius: a row with fewer than `min_neighbors`
+      edges tops up with its best remaining candidates whose score is at most
+      `fallback_radius` (for sparse data, where a fixed radius strands nodes).
 
   Returns:
     idx int32 [C, K], score float32 [C, K], valid bool [C, K]; invalid slots
@@ -68,9 +75,13 @@ def select_neighbors(scores: jax.Array, query_idx: jax.Array,
   rows = jnp.arange(c)[:, None]
   scores = scores.at[rows[:, 0], query_idx].set(jnp.inf)
   forced = jnp.where(forced < 0, n, forced)  # out of range -> dropped
-  priority = scores.at[rows, forced].set(-jnp.inf, mode="drop")
+  priority = jnp.where(scores >= min_score, scores, jnp.inf)
+  priority = priority.at[rows, forced].set(-jnp.inf, mode="drop")
   neg_priority, idx = jax.lax.top_k(-priority, num_neighbors)
-  valid = -neg_priority <= radius
+  best_first = -neg_priority
+  valid = best_first <= radius
+  slot = jnp.arange(num_neighbors)[None]
+  valid |= (slot < min_neighbors) & (best_first <= fallback_radius)
   score = jnp.take_along_axis(scores, idx, axis=1)
   idx = jnp.where(valid, idx, query_idx[:, None]).astype(jnp.int32)
   score = jnp.where(valid, score, jnp.inf)
@@ -79,12 +90,14 @@ def select_neighbors(scores: jax.Array, query_idx: jax.Array,
 
 @functools.lru_cache(maxsize=None)
 def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
-                      key_block: int):
+                      key_block: int, min_score: float = -np.inf,
+                      min_neighbors: int = 0,
+                      fallback_radius: float = -np.inf):
   """Jitted `chunk(params, features, key_valid, query_idx [C], forced [C,F])`.
 
   Keys are scored in blocks of `key_block` inside `lax.map`, so each block's
   [C, key_block, hidden] activations stay in cache (about 2.5x faster on CPU
-  than one [C, N, hidden] pass). Cached per (metric, K, radius, block), so
+  than one [C, N, hidden] pass). Cached per (metric, K, band, block), so
   repeated searches reuse one compile.
   """
 
@@ -100,14 +113,16 @@ def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
         blocks)  # [num_blocks, C, key_block]
     scores = jnp.moveaxis(block_scores, 0, 1).reshape(query_idx.shape[0], -1)
     scores = jnp.where(key_valid[None], scores, jnp.inf)
-    return select_neighbors(scores, query_idx, forced, num_neighbors, radius)
+    return select_neighbors(scores, query_idx, forced, num_neighbors, radius,
+                            min_score, min_neighbors, fallback_radius)
 
   return jax.jit(chunk)
 
 
 def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
                      forced: np.ndarray, *, num_neighbors: int, radius: float,
-                     chunk_size: int = 128, key_block: int = 256,
+                     min_score: float = -np.inf, min_neighbors: int = 0,
+                     fallback_radius: float = -np.inf, chunk_size: int = 128, key_block: int = 256,
                      progress: bool = False) -> dict[str, np.ndarray]:
   """All-pairs neighbour search over the dataset.
 
@@ -128,7 +143,8 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   features = jax.tree_util.tree_map(
       lambda f: jnp.pad(f, [(0, key_pad)] + [(0, 0)] * (f.ndim - 1)),
       features)
-  chunk_fn = make_chunk_search(metric, k, radius, key_block)
+  chunk_fn = make_chunk_search(metric, k, radius, key_block, min_score,
+                               min_neighbors, fallback_radius)
   out_idx = np.empty((n, k), np.int32)
   out_score = np.empty((n, k), np.float32)
   out_valid = np.empty((n, k), bool)

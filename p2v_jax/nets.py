@@ -51,7 +51,10 @@ class Normalizer(nnx.Module):
         jnp.asarray(std, jnp.float32), 1e-6))
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    return (x - self.mean[...]) * self.inv_std[...]
+    """[..., D] -> [..., D]."""
+    shape = (1,) * (x.ndim - 1) + (-1,)
+    return ((x - self.mean[...].reshape(shape))
+            * self.inv_std[...].reshape(shape))
 
 
 class MLP(nnx.Module):

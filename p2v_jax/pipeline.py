@@ -50,18 +50,21 @@ def atomic_write_text(path: str, text: str) -> None:
   os.replace(tmp, path)
 
 
-def write_config(config: ml_collections.ConfigDict, workdir: str) -> None:
+def write_config(config: ml_collections.ConfigDict, workdir: str,
+                 check_only: bool = False) -> None:
   """Writes config.json; refuses a workdir that holds another config."""
   path = os.path.join(workdir, "config.json")
   text = config.to_json_best_effort(sort_keys=True, indent=2)
   if os.path.exists(path):
     with open(path) as f:
-      old = f.read()
-    if json.loads(old) != json.loads(text):
+      old = json.load(f)
+    if old != json.loads(text):
+      changed = sorted(k for k in set(old) | set(json.loads(text))
+                       if old.get(k) != json.loads(text).get(k))
       raise ValueError(f"{path}: this workdir holds a run of a different "
-                       "config; use a new --workdir or delete it")
-    return
-  atomic_write_text(path, text)
+                       f"config (differs in {changed}); use a new --workdir")
+  elif not check_only:
+    atomic_write_text(path, text)
 
 
 def load_dataset(config, workdir: str,
@@ -153,10 +156,15 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
                                           train_ds.next_index())
     out = nbr_lib.search_neighbors(
         metric, params, train_ds.obs, forced, num_neighbors=c.num_neighbors,
-        radius=c.radius, chunk_size=c.chunk_size, key_block=c.key_block,
+        radius=c.radius, min_score=c.min_score,
+        min_neighbors=c.min_neighbors, fallback_radius=c.fallback_radius,
+        chunk_size=c.chunk_size, key_block=c.key_block,
         progress=not config.quiet)
     idx, score, valid, seconds = (out["idx"], out["score"], out["valid"],
                                   out["seconds"])
+    if c.symmetrize:
+      idx, score, valid = graph_lib.symmetrize(idx, score, valid,
+                                               c.num_neighbors)
     atomic_savez(path, idx=idx, score=score, valid=valid)
   return graph_lib.from_neighbors(idx, score, valid, c.min_cost), seconds
 
@@ -173,7 +181,7 @@ def train_plan2vec(config, train_ds: TrajectoryDataset,
       rollout_agents=c.rollout_agents, rollout_horizon=c.rollout_horizon,
       epsilon=c.epsilon, her_fraction=c.her_fraction,
       target_tau=c.target_tau, steps_per_call=c.steps_per_call,
-      seed=config.seed, huber_delta=c.huber_delta)
+      refresh_every=c.refresh_every, seed=config.seed, huber_delta=c.huber_delta)
   obs = jnp.asarray(train_ds.obs)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
   state = run_resumable(
@@ -185,12 +193,23 @@ def train_plan2vec(config, train_ds: TrajectoryDataset,
   return net, state.params
 
 
+STAGES = ("data", "local_metric", "graph", "plan2vec", "eval")
+
+
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
-                       make_dataset: DatasetFactory | None = None
-                       ) -> dict[str, Any]:
-  """Runs (or resumes) the pipeline; writes and returns results.json."""
+                       make_dataset: DatasetFactory | None = None,
+                       stop_after: str = "eval") -> dict[str, Any]:
+  """Runs (or resumes) the pipeline; writes and returns results.json.
+
+  `stop_after` ends the run after one of STAGES (its outputs stay in the
+  workdir for the next call to resume from); the returned dict then holds
+  what was computed so far.
+  """
+  if stop_after not in STAGES:
+    raise ValueError(f"stop_after must be one of {STAGES}, got "
+                     f"{stop_after!r}")
   os.makedirs(workdir, exist_ok=True)
-  write_config(config, workdir)
+  write_config(config, workdir, check_only=True)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   timings = {}
 
@@ -202,22 +221,34 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
     return out
 
   ds = timed("data", lambda: load_dataset(config, workdir, make_dataset))
+  write_config(config, workdir)  # after the data loaded: bad input leaves none
   train_ds = without_ground_truth(ds)
   log(f"[data] {ds.num_frames} frames, "
       f"{len(np.unique(ds.traj_id))} trajectories")
+  partial = {"timings_s": timings}
+  if stop_after == "data":
+    return partial
   metric, lm_params, accuracy = timed(
       "local_metric", lambda: train_local_metric(config, train_ds, workdir,
                                                  writer))
   log(f"[local_metric] held-out accuracy {accuracy}")
+  partial["local_metric"] = accuracy
+  if stop_after == "local_metric":
+    return partial
   graph, search_seconds = timed(
       "graph", lambda: build_graph(config, metric, lm_params, train_ds,
                                    workdir))
   graph_stats = graph_lib.summary(graph, train_ds.traj_id)
   graph_stats["search_seconds"] = search_seconds
   log(f"[graph] {graph_stats}")
+  partial["graph"] = graph_stats
+  if stop_after == "graph":
+    return partial
   net, params = timed(
       "plan2vec", lambda: train_plan2vec(config, train_ds, graph, workdir,
                                          writer))
+  if stop_after == "plan2vec":
+    return partial
   results = timed("eval", lambda: evaluation.evaluate_run(
       config, ds, graph, metric, lm_params, net, params, workdir,
       build_embedding))

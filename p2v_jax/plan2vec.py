@@ -165,13 +165,19 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                      *, uniform_batch: int, rollout_agents: int,
                      rollout_horizon: int, epsilon: float,
                      her_fraction: float, target_tau: float,
-                     steps_per_call: int, seed: int, huber_delta: float):
+                     steps_per_call: int, refresh_every: int, seed: int,
+                     huber_delta: float):
   """Returns jitted `chunk(state, obs [N,...], graph) -> (state, metrics)`.
 
-  The target network's embeddings of all N nodes are computed once per call
-  and reused by the `steps_per_call` steps of the scan (the cache refresh
-  period). Randomness is `fold_in(key(seed), step)`.
+  A call runs `steps_per_call` steps. The target network's embeddings of all
+  N nodes are computed every `refresh_every` steps and reused in between
+  (the cache refresh period; 1 = fresh every step). Randomness is
+  `fold_in(key(seed), step)`, so results do not depend on how steps are
+  grouped into calls.
   """
+  if steps_per_call % refresh_every:
+    raise ValueError(f"steps_per_call={steps_per_call} must be a multiple of "
+                     f"refresh_every={refresh_every}")
   base_key = jax.random.key(seed)
   example_target = jax.vmap(bellman_target)
   example_residual = jax.vmap(bellman_residual)
@@ -209,12 +215,16 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                                        / jnp.maximum(jnp.sum(finite), 1)}
     return state, metrics
 
-  def chunk(state: Plan2VecState, obs: jax.Array, graph: Graph):
+  def refresh_period(state: Plan2VecState, obs, graph: Graph):
     target_emb = jax.lax.stop_gradient(
         embed_all(net, state.target_params, obs))
+    return jax.lax.scan(lambda s, _: one_step(s, obs, graph, target_emb),
+                        state, None, length=refresh_every)
+
+  def chunk(state: Plan2VecState, obs: jax.Array, graph: Graph):
     state, metrics = jax.lax.scan(
-        lambda s, _: one_step(s, obs, graph, target_emb), state, None,
-        length=steps_per_call)
+        lambda s, _: refresh_period(s, obs, graph), state, None,
+        length=steps_per_call // refresh_every)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
   return jax.jit(chunk, donate_argnums=0)

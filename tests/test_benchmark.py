@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from experiments import common
 from p2v_jax import benchmark
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -22,11 +23,10 @@ POSITIVE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s",
 
 @pytest.fixture(scope="module")
 def entries():
-  # nets.Normalizer subtracts a [D] mean from [B, D] inputs, which the
-  # conftest's rank-promotion "raise" rejects; the benchmark itself adds no
-  # implicit promotion, so allow it only around the run.
-  with jax.numpy_rank_promotion("allow"):
-    return benchmark.run_all(benchmark.smoke_settings(n=SMOKE_N))
+  settings = benchmark.smoke_settings(n=SMOKE_N)
+  dataset = common.make_dataset(common.nav_data_config(
+      settings.layout, SMOKE_N // 10, settings.seed))
+  return benchmark.run_all(settings, dataset)
 
 
 def _by_name(entries):
@@ -93,7 +93,7 @@ def test_time_chunks_threads_state():
 def test_binary_writes_json_list(tmp_path):
   out = tmp_path / "bench.json"
   subprocess.run(
-      [sys.executable, "-m", "experiments.benchmark", "--smoke",
+      [sys.executable, "-m", "experiments.benchmark", "--smoke", "--nopipeline",
        f"--n={SMOKE_N}", f"--out={out}"],
       cwd=REPO_ROOT, check=True, capture_output=True, timeout=120)
   result = json.loads(out.read_text())

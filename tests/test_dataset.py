@@ -121,9 +121,6 @@ def test_empty_file_is_not_an_npz(tmp_path):
   assert_refused(path)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: np.load of a plain .npy returns an ndarray, which load() uses as a "
-    "context manager, so a TypeError escapes instead of DataError"))
 def test_npy_file_is_not_an_npz(tmp_path):
   path = tmp_path / "array.npz"
   with open(path, "wb") as f:

@@ -23,8 +23,8 @@ def make_dataset(obs, lengths):
 
 
 def make_metric(obs, seed=0, loss_type="smooth_l1"):
-  # Statistics are [1, D]: [D] ones trip strict rank promotion (see
-  # test_normalizer_with_vector_statistics_under_strict_ranks).
+  # [1, D] statistics; [D] ones are covered by
+  # test_normalizer_with_vector_statistics_under_strict_ranks.
   mean = obs.mean(0, keepdims=True)
   std = obs.std(0, keepdims=True)
   net, params = nets.init_network(
@@ -138,12 +138,8 @@ def test_pair_tables_restricted_to_split():
   np.testing.assert_array_equal(tables.nodes, [4, 5])
 
 
-ZERO_ROWS = ("BUG: pairs.obs_distance does obs.reshape(len(obs), -1), which "
-             "numpy rejects for 0 rows, so build_pair_tables crashes whenever "
-             "some k in 1..K has no pair in the split")
-
-
-@pytest.mark.xfail(strict=True, reason=ZERO_ROWS)
+# Regression: obs_distance once reshaped with -1, which numpy rejects for 0
+# rows, so build_pair_tables crashed when some k in 1..K had no pair.
 def test_pair_tables_k_longer_than_split_trajectories():
   # Trajectory 1 has 2 frames: it has 1-step pairs but no 2-step pair.
   tables = pairs_lib.build_pair_tables(hand_dataset(), np.array([1]),
@@ -151,8 +147,6 @@ def test_pair_tables_k_longer_than_split_trajectories():
   assert table_set(tables) == {(4, 5, 0.5), (5, 4, 0.5)}
 
 
-@pytest.mark.xfail(strict=True, reason=ZERO_ROWS + " (instead of the "
-                   "intended 'every trajectory has a single frame' error)")
 def test_pair_tables_need_a_step():
   ds = make_dataset([[0.0], [1.0]], [1, 1])
   with pytest.raises(ValueError, match="single frame"):
@@ -284,13 +278,23 @@ def test_train_chunk_is_deterministic_and_grouping_free():
                                atol=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Normalizer computes `x - mean` with x [B, D] and mean [D]: implicit "
-    "rank promotion, an error under jax_numpy_rank_promotion='raise'"))
 def test_normalizer_with_vector_statistics_under_strict_ranks():
-  obs = np.random.default_rng(0).normal(size=(6, 2)).astype(np.float32)
-  net, params = nets.init_network(
-      lambda rngs: nets.StatePairMetric(2, obs.mean(0), obs.std(0), embed=8,
-                                        hidden=(8, 8), rngs=rngs), 0)
-  out = net.bind(params)(jnp.asarray(obs), jnp.asarray(obs))
-  assert out.shape == (6,)
+  # Regression: `x - mean` with x [B, D] and mean [D] used to be an implicit
+  # rank promotion, an error under jax_numpy_rank_promotion='raise'.
+  rng = np.random.default_rng(0)
+  obs = rng.normal(size=(6, 2)).astype(np.float32)
+  mean, std = obs.mean(0), obs.std(0)
+  norm = nets.Normalizer(mean, std)
+  np.testing.assert_allclose(norm(jnp.asarray(obs)), (obs - mean) / std,
+                             rtol=1e-5, atol=1e-6)
+  batch = rng.normal(size=(3, 4, 2)).astype(np.float32)
+  np.testing.assert_allclose(norm(jnp.asarray(batch)), (batch - mean) / std,
+                             rtol=1e-5, atol=1e-6)
+  outs = []
+  for m, s in ((mean, std), (mean[None], std[None])):
+    net, params = nets.init_network(
+        lambda rngs, m=m, s=s: nets.StatePairMetric(
+            2, m, s, embed=8, hidden=(8, 8), rngs=rngs), 0)
+    outs.append(net.bind(params)(jnp.asarray(obs), jnp.asarray(obs[::-1])))
+  assert outs[0].shape == (6,)
+  np.testing.assert_allclose(outs[0], outs[1], rtol=1e-5, atol=1e-6)

@@ -225,7 +225,8 @@ def test_wilson_interval_by_hand(k, n, expected):
 def test_wilson_interval_matches_scipy():
   for k, n in ((3, 4), (17, 40), (1, 100)):
     ci = scipy.stats.binomtest(k, n).proportion_ci(method="wilson")
-    np.testing.assert_allclose(planning.wilson_interval(k, n),
+    z = scipy.stats.norm.ppf(0.975)
+    np.testing.assert_allclose(planning.wilson_interval(k, n, z=z),
                                (ci.low, ci.high), rtol=1e-6)
 
 
@@ -263,8 +264,9 @@ def test_rollout_pairs_follow_edges():
   n, agents, horizon = 12, 6, 5
   graph = line_graph(n)
   emb = f32(np.arange(n, dtype=np.float32)[:, None])
-  x, g = plan2vec.rollout_pairs(jax.random.key(0), emb, graph, agents,
-                                horizon, epsilon=0.5, her_fraction=1.0)
+  rollout = jax.jit(lambda key: plan2vec.rollout_pairs(
+      key, emb, graph, agents, horizon, epsilon=0.5, her_fraction=1.0))
+  x, g = rollout(jax.random.key(0))
   assert x.shape == g.shape == (horizon * agents,)
   x = np.asarray(x).reshape(horizon, agents)
   g = np.asarray(g).reshape(horizon, agents)
@@ -292,7 +294,8 @@ def make_chunk(net, steps_per_call, seed=0, lr=3e-3):
   chunk = plan2vec.make_train_chunk(
       net, optimizer, uniform_batch=64, rollout_agents=16, rollout_horizon=10,
       epsilon=0.3, her_fraction=0.5, target_tau=0.05,
-      steps_per_call=steps_per_call, seed=seed, huber_delta=1.0)
+      steps_per_call=steps_per_call, refresh_every=1, seed=seed,
+      huber_delta=1.0)
   return chunk, optimizer
 
 

@@ -49,18 +49,23 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.local_metric.eval_pairs_per_class = 1000
 
   c.graph = ml_collections.ConfigDict()
-  c.graph.radius = 1.0
+  c.graph.radius = 1.0  # keep edges with min_score <= f(x, x') <= radius
+  c.graph.min_score = -1e9  # e.g. 0.8 with radius 1.2: the band N(1, 0.2)
   c.graph.num_neighbors = 128
   c.graph.min_cost = 0.05
+  c.graph.min_neighbors = 8  # top up rows with fewer edges than this ...
+  c.graph.fallback_radius = 1.5  # ... from candidates scoring at most this
+  c.graph.symmetrize = True  # add j->i for every i->j (motion is reversible)
   c.graph.chunk_size = 128
   c.graph.key_block = 256
 
   c.plan2vec = ml_collections.ConfigDict()
-  c.plan2vec.latent = 16
-  c.plan2vec.hidden = (256, 256)
+  c.plan2vec.latent = 64  # measured: see BUILD.md, latent sweep
+  c.plan2vec.hidden = (128, 128)
   c.plan2vec.learning_rate = 3e-3
-  c.plan2vec.steps = 3000
-  c.plan2vec.steps_per_call = 5
+  c.plan2vec.steps = 2000
+  c.plan2vec.steps_per_call = 50
+  c.plan2vec.refresh_every = 1  # target embeddings re-cached every step
   c.plan2vec.checkpoint_every = 500
   c.plan2vec.uniform_batch = 256
   c.plan2vec.rollout_agents = 32
@@ -79,10 +84,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
 
   if smoke:
     c.data.n_rollouts = 100
-    c.local_metric.steps = 1000
-    c.local_metric.checkpoint_every = 200
+    c.local_metric.steps = 2000
+    c.local_metric.checkpoint_every = 1000
     c.graph.num_neighbors = 64
-    c.plan2vec.steps = 1000
-    c.plan2vec.checkpoint_every = 250
+    c.plan2vec.checkpoint_every = 1000
     c.eval.episodes = 200
   return c

@@ -90,12 +90,16 @@ class TrajectoryDataset:
     if not os.path.exists(path):
       raise DataError(f"{path}: dataset file does not exist")
     try:
-      with np.load(path, allow_pickle=False) as f:
+      loaded = np.load(path, allow_pickle=False)
+      if not isinstance(loaded, np.lib.npyio.NpzFile):
+        raise DataError(f"{path}: a single array (.npy), not an .npz "
+                        "archive of named arrays")
+      with loaded as f:
         arrays = {k: f[k] for k in f.files}
     except ValueError as e:
       if "pickle" in str(e).lower():
-        raise DataError(f"{path}: holds pickled objects; this format is "
-                        "refused (convert it to plain arrays)") from None
+        raise DataError(f"{path}: not an .npz of plain arrays (numpy would "
+                        "need pickle to read it, which is refused)") from None
       raise DataError(f"{path}: not a readable .npz file ({e})") from None
     except (OSError, zipfile.BadZipFile, EOFError, KeyError) as e:
       raise DataError(f"{path}: not a readable .npz file, truncated or "

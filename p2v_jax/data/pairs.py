@@ -35,8 +35,9 @@ def identical_tolerance(ds: TrajectoryDataset, fraction: float = 0.1) -> float:
 
 def obs_distance(obs_a: np.ndarray, obs_b: np.ndarray) -> np.ndarray:
   """Distance used for the identical-frame check: [B, ...] x2 -> [B]."""
-  a = obs_a.reshape(len(obs_a), -1).astype(np.float32)
-  b = obs_b.reshape(len(obs_b), -1).astype(np.float32)
+  width = int(np.prod(obs_a.shape[1:]))
+  a = obs_a.reshape(len(obs_a), width).astype(np.float32)
+  b = obs_b.reshape(len(obs_b), width).astype(np.float32)
   if obs_a.dtype == np.uint8:
     return np.abs(a - b).mean(axis=-1)
   return np.linalg.norm(a - b, axis=-1)

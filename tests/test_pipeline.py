@@ -1,0 +1,143 @@
+"""End to end: the pipeline learns, never reads pos, and rejects bad input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from experiments.common import make_dataset
+from experiments.configs import nav
+from p2v_jax import pipeline
+from p2v_jax.data.dataset import TrajectoryDataset
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def tiny_config(**overrides):
+  config = nav.get_config("c_maze_state,smoke")
+  config.quiet = True
+  for key, value in overrides.items():
+    node = config
+    *parents, leaf = key.split(".")
+    for p in parents:
+      node = node[p]
+    node[leaf] = value
+  return config
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+  workdir = str(tmp_path_factory.mktemp("smoke"))
+  results = pipeline.train_and_evaluate(tiny_config(), workdir, make_dataset)
+  return workdir, results
+
+
+def test_smoke_run_learns(smoke_run):
+  _, results = smoke_run
+  base = results["baselines"]
+  # An untrained Phi of the same architecture, and greedy on the local
+  # metric itself, are the floor; trained Plan2Vec must clear them by far.
+  assert results["success_rate"] >= base["random"] + 0.2
+  assert results["success_rate"] >= base["sptm_1step"] + 0.4
+  assert results["success_rate"] >= 0.8
+  assert results["local_metric"]["accuracy"] >= 0.9
+  assert results["graph"]["components"] == 1
+
+
+def test_smoke_run_writes_the_workdir_contract(smoke_run):
+  workdir, results = smoke_run
+  for key in ("domain", "obs", "method", "protocol", "seed", "success_rate",
+              "success_ci95", "episodes", "path_ratio", "baselines", "graph",
+              "local_metric", "timings_s"):
+    assert key in results
+  with open(os.path.join(workdir, "results.json")) as f:
+    assert json.load(f)["success_rate"] == results["success_rate"]
+  config = tiny_config()
+  emb = np.load(os.path.join(workdir, "embedding.npy"))
+  assert emb.dtype == np.float32
+  assert emb.shape == (config.data.n_rollouts * config.data.rollout_len,
+                       config.plan2vec.latent)
+  rows = [json.loads(l) for l in open(os.path.join(workdir,
+                                                   "metrics.jsonl"))]
+  assert {r["stage"] for r in rows} == {"local_metric", "plan2vec"}
+  assert os.path.isdir(os.path.join(workdir, "checkpoints", "local_metric"))
+  assert os.path.isdir(os.path.join(workdir, "checkpoints", "plan2vec"))
+  for name in ("local_metric_vs_distance", "graph", "value_map", "embedding",
+               "plans"):
+    assert os.path.getsize(os.path.join(workdir, "figures", name + ".png"))
+  assert json.load(open(os.path.join(workdir, "config.json")))["seed"] == 0
+
+
+def test_training_never_reads_pos(tmp_path):
+  """Scrambling the ground truth leaves the learned embedding unchanged."""
+  config = tiny_config(**{"local_metric.steps": 200, "plan2vec.steps": 100,
+                          "figures": False, "eval.episodes": 20})
+  ds = make_dataset(config)
+  paths = []
+  for name, pos in (("true", ds.pos),
+                    ("scrambled", np.random.default_rng(0).permutation(
+                        ds.pos).astype(np.float32))):
+    data_path = str(tmp_path / f"{name}.npz")
+    TrajectoryDataset(obs=ds.obs, traj_id=ds.traj_id, t=ds.t, pos=pos,
+                      meta=ds.meta).save(data_path)
+    config.data_path = data_path
+    workdir = str(tmp_path / name)
+    pipeline.train_and_evaluate(config, workdir)
+    paths.append(os.path.join(workdir, "embedding.npy"))
+  with open(paths[0], "rb") as a, open(paths[1], "rb") as b:
+    assert a.read() == b.read()
+
+
+def _run_binary(tmp_path, *flags):
+  workdir = tmp_path / "wd"
+  cmd = [sys.executable, "-m", "experiments.run",
+         "--config=experiments/configs/nav.py:c_maze_state,smoke",
+         f"--workdir={workdir}", "--config.quiet=True", *flags]
+  proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True,
+                        timeout=300)
+  return proc, workdir
+
+
+def _write_bad_datasets(tmp_path):
+  good = TrajectoryDataset(
+      obs=np.zeros((20, 2), np.float32),
+      traj_id=np.repeat(np.arange(2), 10).astype(np.int32),
+      t=np.tile(np.arange(10), 2).astype(np.int32))
+  path = tmp_path / "good.npz"
+  good.save(path)
+  raw = path.read_bytes()
+  (tmp_path / "truncated.npz").write_bytes(raw[: len(raw) // 2])
+  obs = good.obs.copy()
+  obs[3, 1] = np.nan
+  np.savez(tmp_path / "nan.npz", obs=obs, traj_id=good.traj_id, t=good.t)
+  np.savez(tmp_path / "nokeys.npz", observations=good.obs)
+  np.savez(tmp_path / "dtype.npz", obs=good.obs.astype(np.float64),
+           traj_id=good.traj_id, t=good.t)
+  (tmp_path / "bad.json").write_text('{"name": "x", "walls": [')
+  (tmp_path / "full.json").write_text(json.dumps(
+      {"name": "full", "walls": [{"center": [0, 0],
+                                  "half_size": [0.28, 0.28]}]}))
+
+
+@pytest.mark.parametrize("flag,needle", [
+    ("--config.data_path={d}/missing.npz", "missing.npz"),
+    ("--config.data_path={d}/truncated.npz", "truncated.npz"),
+    ("--config.data_path={d}/nan.npz", "NaN"),
+    ("--config.data_path={d}/nokeys.npz", "missing key"),
+    ("--config.data_path={d}/dtype.npz", "float64"),
+    ("--config.layout=no_such_layout", "no_such_layout"),
+    ("--config.layout={d}/bad.json", "bad.json"),
+    ("--config.layout={d}/full.json", "free space"),
+])
+def test_bad_input_one_line_error(tmp_path, flag, needle):
+  _write_bad_datasets(tmp_path)
+  proc, workdir = _run_binary(tmp_path, flag.format(d=tmp_path))
+  assert proc.returncode != 0
+  lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
+  assert len(lines) == 1, proc.stderr
+  assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+  assert not (workdir / "results.json").exists()
+  assert not (workdir / "dataset.npz").exists()
