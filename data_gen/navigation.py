@@ -1,29 +1,46 @@
 r"""Random-exploration rollouts of a point agent in a walled MuJoCo arena.
 
-The only module in the project that imports mujoco. The scene follows the
-original Plan2Vec navigation environment: a box agent of half-size 0.04 on two
-slide joints (x, y) driven by motors (gear 10, ctrl in [-1, 1]), timestep 0.01
-with the RK4 integrator, 10 physics steps per environment step, and the agent
-velocity set to zero before every environment step, so one step moves about
-0.025 per axis. Gravity is off (the scene is planar, seen from above); the
-agent collides with the border walls and the layout's wall boxes only.
+With data_gen.render, the only code in the project that imports mujoco. The
+scene follows the original Plan2Vec navigation environment: a box agent of
+half-size 0.04 on two slide joints (x, y) driven by motors (gear 10, ctrl in
+[-1, 1]), timestep 0.01 with the RK4 integrator, 10 physics steps per
+environment step, and the agent velocity set to zero before every environment
+step, so one step moves about 0.025 per axis. Gravity is off (the scene is
+planar, seen from above); the agent collides with the border walls and the
+layout's wall boxes only.
+
+Observations are the agent position (obs="state") or grey top-down frames
+(obs="image"), rendered offscreen after the physics from the stored
+positions, so both give the same rollouts for the same seed. The camera "top"
+is orthographic and looks straight down at the square [-CAMERA_VIEW_HALF,
+CAMERA_VIEW_HALF]^2 (the interior, the border walls and a thin margin), so x
+maps linearly to the column and y to the row (north up); see world_to_pixel.
+Everything is drawn in flat unlit greys (FLOOR_LEVEL, WALL_LEVEL,
+AGENT_LEVEL; black outside the floor) with no shadows, reflections, textures
+or antialiasing, so a position always gives the same image.
 
 Usage:
   python -m data_gen.navigation --layout=c_maze --obs=state --out=FILE.npz \
       [--n_rollouts=1000 --rollout_len=10 --seed=0]
+  python -m data_gen.navigation --layout=c_maze --obs=image --out=FILE.npz \
+      [--image_size=64 ...]
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
 from absl import app
 from absl import flags
-import mujoco
 import numpy as np
 
 from data_gen import layouts as layouts_lib
+# data_gen.render sets MUJOCO_GL (when unset) before importing mujoco, so it
+# has to be imported before mujoco is.
+from data_gen import render as render_lib
+import mujoco  # pylint: disable=g-bad-import-order,wrong-import-order
 from p2v_jax.data.dataset import TrajectoryDataset
 
 TIMESTEP = 0.01
@@ -50,12 +67,27 @@ AGENT_MASS = 0.01
 # bounce. Frictionless walls let diagonal moves slide along them.
 CONTACT_SOLREF = "0.01 1"
 CONTACT_SOLIMP = "0.99 0.99 0.001"
+CAMERA = "top"
 CAMERA_HEIGHT = 0.74
-CAMERA_FOVY = 45
+# Half the side of the square the orthographic camera sees. 0.32 shows the
+# border walls (outer edge 0.30) with a margin and makes a 64-pixel frame
+# exactly 0.01 per pixel, with the shipped walls on pixel edges.
+CAMERA_VIEW_HALF = 0.32
+# Grey levels (uint8) of the flat, unlit colours; outside the floor is 0.
+FLOOR_LEVEL = 30
+WALL_LEVEL = 150
+AGENT_LEVEL = 255
+DEFAULT_IMAGE_SIZE = 64
+# The floor is a thin box, not a plane: MuJoCo draws a plane as a grid of
+# quads, which made it about 2/3 of the render time in software GL. It never
+# collides (contype 0), so it does not change the physics. The frames are lit
+# by the headlight's ambient term only (no light casts shadows, no specular),
+# so every face shows its rgba exactly; offsamples="0" turns off MSAA.
+FLOOR_HALF_THICKNESS = 0.005
 # A step counts as non-blocked for the step-size statistic when it ends at
 # least this far from every wall.
 UNBLOCKED_CLEARANCE = 0.002
-SUPPORTED_OBS = ("state",)
+SUPPORTED_OBS = ("state", "image")
 
 
 def build_mjcf(layout: layouts_lib.Layout) -> str:
@@ -82,6 +114,10 @@ def build_mjcf(layout: layouts_lib.Layout) -> str:
   inner = [(f"wall_{i}", tuple(center), tuple(half))
            for i, (center, half) in enumerate(layout.walls)]
 
+  def grey(level):
+    value = f"{level / 255:.6f}"
+    return f"{value} {value} {value} 1"
+
   def box(name, center, half, wall_class):
     return (f'    <geom name="{name}" class="{wall_class}" '
             f'pos="{center[0]:.6g} {center[1]:.6g} {wall_z:.6g}" '
@@ -100,30 +136,32 @@ def build_mjcf(layout: layouts_lib.Layout) -> str:
   </option>
   <visual>
     <global offwidth="256" offheight="256"/>
+    <quality offsamples="0"/>
+    <headlight ambient="1 1 1" diffuse="0 0 0" specular="0 0 0"/>
   </visual>
   <default>
     <geom contype="1" conaffinity="1" condim="1" solref="{CONTACT_SOLREF}"
           solimp="{CONTACT_SOLIMP}"/>
     <default class="border">
-      <geom type="box" rgba="0.35 0.35 0.4 1"/>
+      <geom type="box" rgba="{grey(WALL_LEVEL)}"/>
     </default>
     <default class="wall">
-      <geom type="box" rgba="0.3 0.3 0.35 1"/>
+      <geom type="box" rgba="{grey(WALL_LEVEL)}"/>
     </default>
   </default>
   <worldbody>
-    <light name="sun" pos="0 0 1" dir="0 0 -1" directional="true"/>
-    <camera name="top" pos="0 0 {CAMERA_HEIGHT}" xyaxes="1 0 0 0 1 0"
-            fovy="{CAMERA_FOVY}"/>
-    <geom name="floor" type="plane" size="{border_long} {border_long} 0.01"
-          contype="0" conaffinity="0" rgba="0.9 0.9 0.85 1"/>
+    <camera name="{CAMERA}" pos="0 0 {CAMERA_HEIGHT}" xyaxes="1 0 0 0 1 0"
+            projection="orthographic" fovy="{2 * CAMERA_VIEW_HALF:.6g}"/>
+    <geom name="floor" type="box" pos="0 0 -{FLOOR_HALF_THICKNESS}"
+          size="{border_long} {border_long} {FLOOR_HALF_THICKNESS}"
+          contype="0" conaffinity="0" rgba="{grey(FLOOR_LEVEL)}"/>
 {walls_xml}
     <body name="agent" pos="0 0 {WALL_HALF_HEIGHT}">
       <joint name="x" axis="1 0 0" {joint_attrs}/>
       <joint name="y" axis="0 1 0" {joint_attrs}/>
       <geom name="agent" type="box" mass="{AGENT_MASS}"
             size="{layouts_lib.AGENT_HALF} {layouts_lib.AGENT_HALF} \
-{WALL_HALF_HEIGHT}" rgba="0.85 0.3 0.2 1"/>
+{WALL_HALF_HEIGHT}" rgba="{grey(AGENT_LEVEL)}"/>
     </body>
   </worldbody>
   <actuator>
@@ -159,10 +197,88 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, start: np.ndarray,
   return positions
 
 
+def world_to_pixel(points: np.ndarray,
+                   image_size: int = DEFAULT_IMAGE_SIZE) -> np.ndarray:
+  """Where arena points appear in a frame of the "top" camera.
+
+  Args:
+    points: float [M, 2] arena (x, y).
+    image_size: frame side S in pixels.
+
+  Returns:
+    float64 [M, 2] (row, col) with pixel centres at integers: x grows with the
+    column, y shrinks with the row (row 0 is north).
+  """
+  points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+  scale = image_size / (2.0 * CAMERA_VIEW_HALF)  # pixels per arena unit
+  col = (points[:, 0] + CAMERA_VIEW_HALF) * scale - 0.5
+  row = (CAMERA_VIEW_HALF - points[:, 1]) * scale - 0.5
+  return np.stack([row, col], axis=1)
+
+
+def pixel_to_world(pixels: np.ndarray,
+                   image_size: int = DEFAULT_IMAGE_SIZE) -> np.ndarray:
+  """Inverse of world_to_pixel.
+
+  Args:
+    pixels: float [M, 2] (row, col), pixel centres at integers.
+    image_size: frame side S in pixels.
+
+  Returns:
+    float64 [M, 2] arena (x, y).
+  """
+  pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+  unit = 2.0 * CAMERA_VIEW_HALF / image_size  # arena units per pixel
+  x = (pixels[:, 1] + 0.5) * unit - CAMERA_VIEW_HALF
+  y = CAMERA_VIEW_HALF - (pixels[:, 0] + 0.5) * unit
+  return np.stack([x, y], axis=1)
+
+
+def open_renderer(model: mujoco.MjModel,
+                  image_size: int) -> render_lib.TopDownRenderer:
+  """The "top" camera renderer for a compiled scene (close it after use).
+
+  Raises:
+    ValueError: image_size < 1.
+    render_lib.RenderError: no offscreen GL context (names the packages).
+  """
+  return render_lib.TopDownRenderer(model, CAMERA, image_size)
+
+
+def render_positions(layout: layouts_lib.Layout, positions: np.ndarray,
+                     image_size: int = DEFAULT_IMAGE_SIZE) -> np.ndarray:
+  """Frames with the agent placed at the given positions (no physics).
+
+  generate(obs="image") renders its frames exactly this way, so
+  render_positions(layout, dataset.pos) reproduces dataset.obs.
+
+  Args:
+    layout: arena layout.
+    positions: float [M, 2] agent (x, y); M may be 0.
+    image_size: frame side S in pixels.
+
+  Returns:
+    uint8 [M, S, S] grey frames.
+
+  Raises:
+    ValueError: positions not [M, 2] or image_size < 1.
+    render_lib.RenderError: no offscreen GL context (names the packages).
+  """
+  positions = np.asarray(positions, dtype=np.float64)
+  if positions.ndim != 2 or positions.shape[1] != 2:
+    raise ValueError(f"positions must be [M, 2], got shape {positions.shape}")
+  model = mujoco.MjModel.from_xml_string(build_mjcf(layout))
+  with open_renderer(model, image_size) as renderer:
+    return renderer.render(positions)
+
+
 def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
-             rollout_len: int = 10, seed: int = 0,
-             obs: str = "state") -> TrajectoryDataset:
+             rollout_len: int = 10, seed: int = 0, obs: str = "state",
+             image_size: int = DEFAULT_IMAGE_SIZE) -> TrajectoryDataset:
   """Random-action rollouts from uniformly random free start points.
+
+  The rollouts depend only on layout, n_rollouts, rollout_len and seed; obs
+  only chooses what is recorded of them.
 
   Args:
     layout: arena layout.
@@ -170,22 +286,29 @@ def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
     rollout_len: frames per rollout L (the start plus L - 1 actions).
     seed: seed of np.random.default_rng; equal arguments give identical
       arrays.
-    obs: observation type; only "state" (agent x, y) is implemented.
+    obs: "state" (agent x, y) or "image" (grey frames of the "top" camera,
+      rendered from the float32 positions stored in pos).
+    image_size: frame side S in pixels (obs="image" only).
 
   Returns:
-    TrajectoryDataset with N = R * L frames: obs float32 [N, 2] and pos
-    float32 [N, 2] (agent x, y), traj_id int32 [N] (rollout index), t int32
-    [N] (0 .. L - 1), and meta describing the run.
+    TrajectoryDataset with N = R * L frames: obs float32 [N, 2] (state) or
+    uint8 [N, S, S] (image), pos float32 [N, 2] (agent x, y), traj_id int32
+    [N] (rollout index), t int32 [N] (0 .. L - 1), and meta describing the
+    run (for images also the camera and the render throughput).
 
   Raises:
-    ValueError: unsupported obs or non-positive sizes.
+    ValueError: unsupported obs, non-positive sizes.
     DataError: no free start points can be sampled in the layout.
+    render_lib.RenderError: obs="image" without an offscreen GL context.
   """
   if obs not in SUPPORTED_OBS:
-    raise ValueError(f"obs={obs!r} is not implemented yet")
+    raise ValueError(f"unknown obs={obs!r}; expected one of {SUPPORTED_OBS}")
   if n_rollouts < 1 or rollout_len < 1:
     raise ValueError(f"n_rollouts and rollout_len must be >= 1, got "
                      f"{n_rollouts} and {rollout_len}")
+  if obs == "image" and image_size < 1:
+    raise ValueError(f"image_size must be >= 1, got {image_size}")
+  began = time.perf_counter()
   rng = np.random.default_rng(seed)
   starts = layout.sample_free(rng, n_rollouts)  # [R, 2]
   actions = rng.integers(0, len(ACTION_SET),
@@ -196,8 +319,9 @@ def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
   positions = np.stack([simulate(model, data, start, rollout_actions)
                         for start, rollout_actions in zip(starts, actions)])
   # positions: float64 [R, L, 2].
-
   xy = positions.reshape(-1, 2).astype(np.float32)
+  physics_s = time.perf_counter() - began
+
   meta = dict(
       source="data_gen.navigation",
       layout=layout.name,
@@ -212,8 +336,29 @@ def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
       action_set=ACTION_SET.tolist(),
       step_size_mean=step_size_mean(layout, positions, actions),
   )
+  if obs == "state":
+    observations = xy
+  else:
+    began = time.perf_counter()
+    with open_renderer(model, image_size) as renderer:
+      opened = time.perf_counter()
+      observations = renderer.render(xy.astype(np.float64))
+    render_s = time.perf_counter() - opened
+    meta.update(
+        image_size=int(image_size),
+        camera=CAMERA,
+        camera_projection="orthographic",
+        camera_view_half=CAMERA_VIEW_HALF,
+        grey_levels=dict(outside=0, floor=FLOOR_LEVEL, wall=WALL_LEVEL,
+                         agent=AGENT_LEVEL),
+        mujoco_gl=os.environ.get("MUJOCO_GL", ""),
+        physics_s=physics_s,
+        render_setup_s=opened - began,
+        render_s=render_s,
+        render_fps=len(xy) / max(render_s, 1e-9),
+    )
   return TrajectoryDataset(
-      obs=xy,
+      obs=observations,
       traj_id=np.repeat(np.arange(n_rollouts, dtype=np.int32), rollout_len),
       t=np.tile(np.arange(rollout_len, dtype=np.int32), n_rollouts),
       pos=xy.copy(),
@@ -253,7 +398,11 @@ def define_flags() -> None:
   clashes with another program's flags.
   """
   flags.DEFINE_string("layout", "c_maze", "Layout name or path to a .json.")
-  flags.DEFINE_string("obs", "state", "Observation type (only 'state').")
+  flags.DEFINE_string("obs", "state",
+                      "'state' (agent x, y) or 'image' (grey top-down "
+                      "frames).")
+  flags.DEFINE_integer("image_size", DEFAULT_IMAGE_SIZE,
+                       "Frame side in pixels (--obs=image).")
   flags.DEFINE_string("out", None, "Output .npz path.")
   flags.DEFINE_integer("n_rollouts", 1000, "Number of rollouts.")
   flags.DEFINE_integer("rollout_len", 10, "Frames per rollout.")
@@ -271,16 +420,26 @@ def main(argv: list[str]) -> int:
     began = time.perf_counter()
     dataset = generate(layout, n_rollouts=args.n_rollouts,
                        rollout_len=args.rollout_len, seed=args.seed,
-                       obs=args.obs)
+                       obs=args.obs, image_size=args.image_size)
     elapsed = time.perf_counter() - began
-  except ValueError as e:  # DataError is a ValueError.
+  except (ValueError, render_lib.RenderError) as e:
+    # DataError is a ValueError.
     print(f"error: {e}", file=sys.stderr)
     return 1
   dataset.save(args.out)
-  step = dataset.meta["step_size_mean"]
-  print(f"wrote {args.out}: N={dataset.num_frames} frames in "
-        f"{elapsed:.2f} s ({dataset.num_frames / max(elapsed, 1e-9):.0f} "
-        f"frames/s), step_size_mean="
+  meta = dataset.meta
+  n = dataset.num_frames
+  if args.obs == "image":
+    timing = (f"physics {meta['physics_s']:.2f} s "
+              f"({n / max(meta['physics_s'], 1e-9):.0f} frames/s), "
+              f"rendering {meta['render_s']:.2f} s "
+              f"({meta['render_fps']:.0f} images/s of "
+              f"{args.image_size}x{args.image_size}, plus "
+              f"{meta['render_setup_s']:.2f} s GL setup)")
+  else:
+    timing = f"{elapsed:.2f} s ({n / max(elapsed, 1e-9):.0f} frames/s)"
+  step = meta["step_size_mean"]
+  print(f"wrote {args.out}: N={n} frames in {timing}, step_size_mean="
         f"{'n/a' if step is None else format(step, '.4f')}")
   return 0
 

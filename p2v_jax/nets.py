@@ -112,14 +112,32 @@ class StatePairMetric(nnx.Module):
     return flops
 
 
+def fourier_features(x: jax.Array, octaves: int) -> jax.Array:
+  """[..., D] -> [..., D * (1 + 2 * octaves)]: x, sin(2^k pi x), cos(...).
+
+  Lets an MLP represent sharp changes (e.g. a cost-to-go kinking round a
+  wall corner) that a plain ReLU MLP of a low-dimensional input smooths
+  over.
+  """
+  if octaves == 0:
+    return x
+  freqs = jnp.pi * 2.0 ** jnp.arange(octaves, dtype=x.dtype)
+  freqs = freqs.reshape((1,) * x.ndim + (octaves,))
+  angles = (x[..., None] * freqs).reshape(*x.shape[:-1], -1)
+  return jnp.concatenate([x, jnp.sin(angles), jnp.cos(angles)], axis=-1)
+
+
 class StateEmbedding(nnx.Module):
   """Phi: state [B, D] -> embedding [B, latent] (paper appendix A.1.1)."""
 
   def __init__(self, obs_dim: int, mean: np.ndarray, std: np.ndarray, *,
                hidden: Sequence[int] = (256, 256), latent: int = 16,
-               rngs: nnx.Rngs):
+               fourier_octaves: int = 0, rngs: nnx.Rngs):
     self.normalize = Normalizer(mean, std)
-    self.mlp = MLP([obs_dim, *hidden, latent], rngs=rngs)
+    self.fourier_octaves = fourier_octaves
+    self.mlp = MLP([obs_dim * (1 + 2 * fourier_octaves), *hidden, latent],
+                   rngs=rngs)
 
   def __call__(self, obs: jax.Array) -> jax.Array:
-    return self.mlp(self.normalize(obs))
+    return self.mlp(fourier_features(self.normalize(obs),
+                                     self.fourier_octaves))

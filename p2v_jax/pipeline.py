@@ -106,7 +106,16 @@ def build_embedding(config, obs: np.ndarray, seed: int):
   return nets.init_network(
       lambda rngs: nets.StateEmbedding(
           obs.shape[1], mean, std, hidden=tuple(c.hidden), latent=c.latent,
-          rngs=rngs), seed)
+          fourier_octaves=c.fourier_octaves, rngs=rngs), seed)
+
+
+def learning_rate(peak: float, schedule: str, steps: int):
+  if schedule == "constant":
+    return peak
+  if schedule == "cosine":
+    return optax.cosine_decay_schedule(peak, steps)
+  raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got "
+                   f"{schedule!r}")
 
 
 def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
@@ -174,7 +183,8 @@ def train_plan2vec(config, train_ds: TrajectoryDataset,
                    writer: MetricWriter):
   c = config.plan2vec
   net, params = build_embedding(config, train_ds.obs, config.seed + 7)
-  optimizer = optax.adam(c.learning_rate)
+  optimizer = optax.adam(learning_rate(c.learning_rate, c.lr_schedule,
+                                       c.steps))
   state = p2v_lib.init_state(params, optimizer)
   chunk = p2v_lib.make_train_chunk(
       net, optimizer, uniform_batch=c.uniform_batch,

@@ -103,10 +103,9 @@ def evaluate(paths: np.ndarray, pairs: np.ndarray, pos: np.ndarray,
   n_ok = int(success.sum())
   ratio = float("nan")
   if n_ok:
-    opt = np.maximum(optimal_hops[success], 1.0)
-    ratio = float(np.median(np.maximum(hops[success], 0) / opt
-                            * (optimal_hops[success] > 0)
-                            + (optimal_hops[success] == 0)))
+    # an episode that starts inside the goal region has 0 / 0 hops: ratio 1
+    ratio = float(np.median(np.maximum(hops[success], 1)
+                            / np.maximum(optimal_hops[success], 1)))
   return {"success_rate": float(success.mean()),
           "success_ci95": list(wilson_interval(n_ok, len(success))),
           "episodes": int(len(success)),

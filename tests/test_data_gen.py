@@ -1,5 +1,6 @@
-"""Tests of data_gen: layout files and MuJoCo navigation rollouts."""
+"""Tests of data_gen: layouts, MuJoCo navigation rollouts and their images."""
 
+import ctypes.util
 import json
 import os
 import subprocess
@@ -10,6 +11,7 @@ import pytest
 
 from data_gen import layouts
 from data_gen import navigation
+from data_gen import render
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -141,7 +143,12 @@ def test_mjcf_compiles_with_camera_and_walls():
       navigation.build_mjcf(layouts.load_layout("c_maze")))
   assert model.nq == 2 and model.nu == 2
   assert model.opt.timestep == navigation.TIMESTEP
-  assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "top") >= 0
+  camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+  assert camera >= 0
+  assert (model.cam_projection[camera]
+          == mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC)
+  assert model.vis.quality.offsamples == 0
+  assert model.nlight == 0  # Headlight ambient only: no shadows.
   assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "wall_0") >= 0
 
 
@@ -219,10 +226,175 @@ def test_walls_stop_the_agent():
   assert abs(east[-1, 0] - 0.24) < 0.005 and east[:, 0].max() < 0.245
 
 
-def test_generate_rejects_image_obs():
-  with pytest.raises(ValueError, match="obs='image' is not implemented yet"):
-    navigation.generate(layouts.load_layout("open_room"), n_rollouts=2,
-                        obs="image")
+def test_generate_rejects_unknown_obs():
+  layout = layouts.load_layout("open_room")
+  with pytest.raises(ValueError, match="obs='pixels'"):
+    navigation.generate(layout, n_rollouts=2, obs="pixels")
+  with pytest.raises(ValueError, match="image_size"):
+    navigation.generate(layout, n_rollouts=2, obs="image", image_size=0)
+
+
+# Image observations.
+
+IMAGE_SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def image_dataset():
+  """(c_maze Layout, image dataset of 20 x 5 frames with seed 3)."""
+  layout = layouts.load_layout("c_maze")
+  return layout, navigation.generate(layout, n_rollouts=20, rollout_len=5,
+                                     seed=3, obs="image")
+
+
+def agent_centroid(frames):
+  """float [M, 2] (row, col) centroid of the brightest pixels of each frame."""
+  centroids = []
+  for frame in frames:
+    rows, cols = np.nonzero(frame == navigation.AGENT_LEVEL)
+    assert len(rows) > 0, "no agent pixels"
+    centroids.append((rows.mean(), cols.mean()))
+  return np.array(centroids)
+
+
+def region_mask(box, image_size=IMAGE_SIZE, inset=0.0):
+  """bool [S, S]: pixels whose centre lies inside box = (center, half)."""
+  (cx, cy), (hx, hy) = box
+  grid = np.stack(np.meshgrid(np.arange(image_size), np.arange(image_size),
+                              indexing="ij"), axis=-1).reshape(-1, 2)
+  x, y = navigation.pixel_to_world(grid, image_size).T
+  inside = ((np.abs(x - cx) < hx - inset) & (np.abs(y - cy) < hy - inset))
+  return inside.reshape(image_size, image_size)
+
+
+def test_image_obs_shapes_and_meta(image_dataset, tmp_path):
+  _, dataset = image_dataset
+  assert dataset.is_image
+  assert dataset.obs.shape == (100, IMAGE_SIZE, IMAGE_SIZE)
+  assert dataset.obs.dtype == np.uint8
+  assert dataset.pos.shape == (100, 2) and dataset.pos.dtype == np.float32
+  meta = dataset.meta
+  json.dumps(meta)
+  assert meta["obs"] == "image" and meta["image_size"] == IMAGE_SIZE
+  assert meta["camera"] == "top" and meta["render_fps"] > 0
+  assert set(np.unique(dataset.obs)) <= {
+      0, navigation.FLOOR_LEVEL, navigation.WALL_LEVEL,
+      navigation.AGENT_LEVEL}
+  dataset.save(tmp_path / "images.npz")
+  loaded = TrajectoryDataset.load(tmp_path / "images.npz")
+  assert loaded.obs.tobytes() == dataset.obs.tobytes()
+
+
+def test_image_obs_deterministic_and_same_rollouts_as_state(image_dataset):
+  layout, dataset = image_dataset
+  again = navigation.generate(layout, n_rollouts=20, rollout_len=5, seed=3,
+                              obs="image")
+  assert again.obs.tobytes() == dataset.obs.tobytes()
+  states = navigation.generate(layout, n_rollouts=20, rollout_len=5, seed=3)
+  for key in ("pos", "traj_id", "t"):
+    assert getattr(states, key).tobytes() == getattr(dataset, key).tobytes()
+  # The frames are a function of the stored positions alone.
+  redrawn = navigation.render_positions(layout, dataset.pos)
+  assert redrawn.tobytes() == dataset.obs.tobytes()
+  # And the agent is where pos says.
+  np.testing.assert_allclose(agent_centroid(dataset.obs),
+                             navigation.world_to_pixel(dataset.pos),
+                             atol=0.6)
+
+
+def test_agent_moves_the_right_pixels():
+  layout = layouts.load_layout("open_room")
+  positions = np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [-0.2, -0.15]])
+  frames = navigation.render_positions(layout, positions)
+  assert frames.shape == (4, IMAGE_SIZE, IMAGE_SIZE)
+  centroids = agent_centroid(frames)
+  per_px = 2 * navigation.CAMERA_VIEW_HALF / IMAGE_SIZE  # 0.01
+  expected_shift = 0.1 / per_px  # 10 pixels
+  # x right: the column grows, the row stays.
+  d_row, d_col = centroids[1] - centroids[0]
+  assert abs(d_col - expected_shift) <= 1.0 and abs(d_row) <= 0.5
+  # y up: the row shrinks, the column stays.
+  d_row, d_col = centroids[2] - centroids[0]
+  assert abs(d_row + expected_shift) <= 1.0 and abs(d_col) <= 0.5
+  # The centre of the arena is the centre of the frame.
+  np.testing.assert_allclose(centroids[0], [31.5, 31.5], atol=0.6)
+  np.testing.assert_allclose(centroids, navigation.world_to_pixel(positions),
+                             atol=0.6)
+  # The agent is 0.08 wide: about 8 x 8 pixels, drawn in one flat level.
+  for frame in frames:
+    assert abs(np.sum(frame == navigation.AGENT_LEVEL) - 64) <= 16
+
+
+def test_walls_appear_where_the_layout_says():
+  c_maze = layouts.load_layout("c_maze")
+  open_room = layouts.load_layout("open_room")
+  agent = np.array([[0.15, 0.2]])  # Free in both layouts.
+  maze_frame = navigation.render_positions(c_maze, agent)[0]
+  room_frame = navigation.render_positions(open_room, agent)[0]
+  quarter_px = 0.25 * 2 * navigation.CAMERA_VIEW_HALF / IMAGE_SIZE
+  inner = region_mask(c_maze.walls[0], inset=quarter_px)
+  assert inner.sum() == 36 * 10  # 0.36 x 0.10 at 0.01 per pixel.
+  assert np.all(maze_frame[inner] == navigation.WALL_LEVEL)
+  assert np.all(room_frame[inner] == navigation.FLOOR_LEVEL)
+  # Nothing else differs (allowing the wall's outline pixels).
+  outline = region_mask(c_maze.walls[0], inset=-0.01)
+  np.testing.assert_array_equal(maze_frame[~outline], room_frame[~outline])
+  # The whole arena is in view: interior floor, the border walls on all four
+  # sides, black outside them.
+  half = layouts.ARENA_HALF
+  interior = region_mask(((0, 0), (half, half)), inset=quarter_px)
+  ring = 2 * navigation.BORDER_HALF_THICKNESS
+  arena = region_mask(((0, 0), (half + ring, half + ring)), inset=quarter_px)
+  border = arena & ~region_mask(((0, 0), (half, half)), inset=-quarter_px)
+  agent_px = room_frame == navigation.AGENT_LEVEL
+  assert np.all(room_frame[interior & ~agent_px] == navigation.FLOOR_LEVEL)
+  assert np.all(room_frame[border] == navigation.WALL_LEVEL)
+  middle = IMAGE_SIZE // 2
+  for side in (border[middle, :8], border[middle, -8:], border[:8, middle],
+               border[-8:, middle]):
+    assert side.sum() == 2  # 0.02 thick.
+  outside = ~region_mask(((0, 0), (half + ring, half + ring)),
+                         inset=-quarter_px)
+  assert outside.any() and np.all(room_frame[outside] == 0)
+
+
+def test_render_positions_validates_and_sizes():
+  layout = layouts.load_layout("table")
+  with pytest.raises(ValueError, match="positions"):
+    navigation.render_positions(layout, np.zeros((3, 3)))
+  with pytest.raises(ValueError, match="image_size"):
+    navigation.render_positions(layout, np.zeros((1, 2)), image_size=0)
+  assert navigation.render_positions(layout, np.zeros((0, 2))).shape == (
+      0, IMAGE_SIZE, IMAGE_SIZE)
+  big = navigation.render_positions(layout, np.array([[0.2, 0.2]]),
+                                    image_size=300)
+  assert big.shape == (1, 300, 300)
+
+
+def test_world_to_pixel_round_trip():
+  points = np.array([[0.0, 0.0], [-0.32, 0.32], [0.1, -0.25]])
+  pixels = navigation.world_to_pixel(points, 64)
+  np.testing.assert_allclose(pixels[1], [-0.5, -0.5])
+  np.testing.assert_allclose(navigation.pixel_to_world(pixels, 64), points,
+                             atol=1e-12)
+
+
+def test_render_failure_is_one_line(monkeypatch):
+  mujoco = pytest.importorskip("mujoco")
+
+  def broken_renderer(*args, **kwargs):
+    del args, kwargs
+    raise RuntimeError("eglInitialize failed:\n  no display")
+
+  monkeypatch.setattr(mujoco, "Renderer", broken_renderer)
+  with pytest.raises(render.RenderError) as info:
+    navigation.render_positions(layouts.load_layout("table"),
+                                np.zeros((1, 2)))
+  message = str(info.value)
+  assert "\n" not in message and "eglInitialize failed" in message
+  for package in ("libegl1", "libegl-mesa0", "libgl1-mesa-dri",
+                  "libopengl0", "libosmesa6"):
+    assert package in message
 
 
 # The binary.
@@ -245,9 +417,40 @@ def test_binary_writes_loadable_file(tmp_path):
   assert dataset.meta["layout"] == "table" and dataset.meta["seed"] == 2
 
 
+def test_binary_writes_images(tmp_path):
+  out = tmp_path / "nav.npz"
+  result = run_binary("--layout=c_maze", "--obs=image", f"--out={out}",
+                      "--n_rollouts=10", "--rollout_len=5",
+                      "--image_size=32")
+  assert result.returncode == 0, result.stderr
+  assert "N=50" in result.stdout and "images/s" in result.stdout
+  assert "physics" in result.stdout
+  dataset = TrajectoryDataset.load(out)
+  assert dataset.obs.shape == (50, 32, 32) and dataset.obs.dtype == np.uint8
+  assert dataset.meta["obs"] == "image" and dataset.meta["image_size"] == 32
+  assert dataset.meta["camera"] == "top" and dataset.meta["render_fps"] > 0
+
+
+def test_binary_names_packages_when_gl_is_missing(tmp_path):
+  if ctypes.util.find_library("OSMesa"):
+    pytest.skip("OSMesa is installed, so MUJOCO_GL=osmesa would work")
+  out = tmp_path / "nav.npz"
+  result = subprocess.run(
+      [sys.executable, "-m", "data_gen.navigation", "--obs=image",
+       f"--out={out}", "--n_rollouts=2"], cwd=REPO_ROOT,
+      capture_output=True, text=True, timeout=60, check=False,
+      env=dict(os.environ, MUJOCO_GL="osmesa"))
+  assert result.returncode != 0
+  last = result.stderr.strip().splitlines()[-1]
+  assert "MUJOCO_GL='osmesa'" in last and "libosmesa6" in last
+  assert "libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0" in last
+  assert not out.exists()
+
+
 @pytest.mark.parametrize("args, message", [
     (("--layout=no_such_layout",), "no_such_layout"),
-    (("--layout=c_maze", "--obs=image"), "not implemented"),
+    (("--layout=c_maze", "--obs=image", "--image_size=0"), "image_size"),
+    (("--obs=pixels",), "obs='pixels'"),
 ])
 def test_binary_fails_cleanly(tmp_path, args, message):
   out = tmp_path / "nav.npz"

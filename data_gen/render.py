@@ -1,0 +1,166 @@
+"""Offscreen grey images of a MuJoCo model from one fixed camera.
+
+Importing this module picks the headless EGL backend (MUJOCO_GL=egl) unless
+MUJOCO_GL is already set, so it must be imported before anything else imports
+mujoco. It knows nothing about the navigation scene: data_gen.navigation
+builds the model and decides what the camera sees.
+
+Frames are rendered one at a time with a single mujoco.Renderer (one GL
+context) reused for every frame; the pose comes from mj_kinematics and
+mj_camlight on a private MjData, so rendering never touches a simulation's
+state. Colour to grey uses integer ITU-R BT.601 luma weights, so a given RGB
+frame always gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+# Must run before mujoco is first imported: mujoco picks its GL backend then.
+_IMPORTED_TOO_LATE = "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+_DEBIAN_PACKAGES = ("install the Debian packages libegl1 libegl-mesa0 "
+                    "libgl1-mesa-dri libopengl0 (for MUJOCO_GL=egl) or "
+                    "libosmesa6 (for MUJOCO_GL=osmesa)")
+
+
+def gl_help(error: BaseException) -> str:
+  """A one-line message for a failed GL backend, naming the fix."""
+  backend = os.environ.get("MUJOCO_GL", "")
+  detail = " ".join(str(error).split()) or "no details"
+  late = ("; mujoco was imported before data_gen, so it never saw "
+          "MUJOCO_GL: export it before starting Python"
+          if _IMPORTED_TOO_LATE else "")
+  return (f"MuJoCo offscreen rendering with MUJOCO_GL={backend!r} failed "
+          f"({type(error).__name__}: {detail}); {_DEBIAN_PACKAGES}{late}")
+
+
+try:
+  import mujoco  # pylint: disable=g-import-not-at-top,wrong-import-position
+except ModuleNotFoundError:
+  raise
+except Exception as e:  # pylint: disable=broad-except
+  # With the backend's libraries missing, PyOpenGL fails inside mujoco's own
+  # import (e.g. AttributeError: 'NoneType' object has no attribute
+  # 'glGetError').
+  raise ImportError(gl_help(e)) from e
+
+# Frames rendered into one RGB staging buffer before conversion to grey.
+_CHUNK = 256
+# Integer BT.601 luma weights (sum 1000).
+_LUMA = (299, 587, 114)
+
+
+class RenderError(RuntimeError):
+  """Offscreen rendering is unavailable; the message names the fix."""
+
+
+def rgb_to_grey(rgb: np.ndarray) -> np.ndarray:
+  """Rounded integer BT.601 luma of uint8 RGB pixels.
+
+  Args:
+    rgb: uint8 [..., 3].
+
+  Returns:
+    uint8 [...]; grey pixels (R = G = B) keep their value.
+  """
+  wide = rgb.astype(np.uint32)
+  luma = (_LUMA[0] * wide[..., 0] + _LUMA[1] * wide[..., 1]
+          + _LUMA[2] * wide[..., 2] + 500) // 1000
+  return luma.astype(np.uint8)
+
+
+class TopDownRenderer:
+  """Square grey frames of a model posed by qpos, from one named camera.
+
+  Use as a context manager (or call close) to free the GL context.
+
+  Attributes:
+    image_size: side S of the square frames, in pixels.
+  """
+
+  def __init__(self, model: mujoco.MjModel, camera: str, image_size: int):
+    """Opens the GL context.
+
+    Args:
+      model: compiled model. Its offscreen buffer size
+        (model.vis.global_.offwidth/offheight) is raised to image_size when
+        smaller; nothing else is changed.
+      camera: name of a camera in the model.
+      image_size: frame side S in pixels, >= 1.
+
+    Raises:
+      ValueError: unknown camera or image_size < 1.
+      RenderError: the GL backend cannot create an offscreen context.
+    """
+    if image_size < 1:
+      raise ValueError(f"image_size must be >= 1, got {image_size}")
+    camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if camera_id < 0:
+      raise ValueError(f"the model has no camera named {camera!r}")
+    self.image_size = int(image_size)
+    visual = model.vis.global_
+    visual.offwidth = max(visual.offwidth, self.image_size)
+    visual.offheight = max(visual.offheight, self.image_size)
+    self._model = model
+    self._data = mujoco.MjData(model)
+    self._camera = mujoco.MjvCamera()
+    self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    self._camera.fixedcamid = camera_id
+    try:
+      self._renderer = mujoco.Renderer(model, self.image_size,
+                                       self.image_size)
+    except Exception as e:  # pylint: disable=broad-except
+      # EGL, OSMesa and GLFW each fail in their own way (ImportError,
+      # RuntimeError, mujoco.FatalError, ...).
+      raise RenderError(gl_help(e)) from e
+    flags = self._renderer.scene.flags
+    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW,
+                 mujoco.mjtRndFlag.mjRND_REFLECTION,
+                 mujoco.mjtRndFlag.mjRND_SKYBOX,
+                 mujoco.mjtRndFlag.mjRND_FOG):
+      flags[flag] = 0
+
+  def render(self, qpos: np.ndarray) -> np.ndarray:
+    """One frame per pose.
+
+    Args:
+      qpos: float [M, nq] joint positions (M may be 0).
+
+    Returns:
+      uint8 [M, S, S] grey frames; row 0 is the top of the camera image.
+    """
+    qpos = np.asarray(qpos, dtype=np.float64)
+    if qpos.ndim != 2 or qpos.shape[1] != self._model.nq:
+      raise ValueError(f"qpos must be [M, {self._model.nq}], got shape "
+                       f"{qpos.shape}")
+    size = self.image_size
+    grey = np.empty((len(qpos), size, size), np.uint8)
+    rgb = np.empty((min(_CHUNK, len(qpos)), size, size, 3), np.uint8)
+    model, data, renderer = self._model, self._data, self._renderer
+    for begin in range(0, len(qpos), _CHUNK):
+      chunk = qpos[begin:begin + _CHUNK]
+      for k, pose in enumerate(chunk):
+        data.qpos[:] = pose
+        # mj_kinematics places bodies and geoms; mj_camlight moves cameras
+        # and lights. Without the latter the frame is stale.
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        renderer.update_scene(data, self._camera)
+        renderer.render(out=rgb[k])
+      grey[begin:begin + len(chunk)] = rgb_to_grey(rgb[:len(chunk)])
+    return grey
+
+  def close(self) -> None:
+    """Frees the GL context; render may not be called afterwards."""
+    self._renderer.close()
+
+  def __enter__(self) -> "TopDownRenderer":
+    return self
+
+  def __exit__(self, *exc_info) -> None:
+    self.close()
