@@ -17,7 +17,7 @@ from absl import flags
 from absl import logging
 from ml_collections import config_flags
 
-from experiments.common import make_dataset
+from experiments.common import make_dataset, make_heldout
 from p2v_jax.data.dataset import DataError
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.",
@@ -32,7 +32,8 @@ def main(argv):
   from p2v_jax import pipeline  # pylint: disable=import-outside-toplevel
   try:
     results = pipeline.train_and_evaluate(_CONFIG.value, _WORKDIR.value,
-                                          make_dataset)
+                                          make_dataset,
+                                          make_heldout=make_heldout)
   except (DataError, ValueError, FloatingPointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 1

@@ -15,7 +15,7 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments.common import make_dataset
+from experiments.common import make_dataset, make_heldout
 from experiments.configs import nav
 from p2v_jax import pipeline
 from p2v_jax import sweep as sweep_lib
@@ -27,7 +27,6 @@ _OVERRIDE = flags.DEFINE_multi_string(
     "override", [], "dotted.key=value applied to every config.")
 _TAG = flags.DEFINE_string("tag", "", "Suffix of the per-config folders.")
 flags.mark_flags_as_required(["out"])
-
 
 def main(argv):
   del argv
@@ -42,8 +41,9 @@ def main(argv):
       workdir = os.path.join(_OUT.value, arg + _TAG.value, f"seed{seed}")
       results = sweep_lib.read_results(workdir)
       if results is None:
-        results = pipeline.train_and_evaluate(config, workdir,
-                                              make_dataset)
+        results = pipeline.train_and_evaluate(
+            config, workdir, make_dataset, make_heldout=make_heldout)
+
       rows.append(dict(results, config=arg, tag=_TAG.value))
       print(f"{arg}{_TAG.value} seed {seed}: success "
             f"{results['success_rate']:.3f} path_ratio "
@@ -57,7 +57,6 @@ def main(argv):
   os.replace(path + ".tmp", path)
   print(sweep_lib.markdown(summary, _OVERRIDE.value))
   return 0
-
 
 if __name__ == "__main__":
   app.run(main)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from p2v_jax import graph as graph_lib
+from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax import planning
@@ -47,15 +48,18 @@ def atomic_save_npy(path: str, array: np.ndarray) -> None:
 
 
 def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
-                 metric: LocalMetric, lm_params, net, params, workdir: str,
-                 build_embedding) -> dict[str, Any]:
-  """Scores Plan2Vec and the baselines on the same graph and test pairs."""
+                 metric: LocalMetric, lm_params, net, params,
+                 inputs: np.ndarray, workdir: str) -> dict[str, Any]:
+  """Scores Plan2Vec and the baselines on the same graph and test pairs.
+
+  `inputs` [N, F] is what Phi reads (models.phi_inputs of every node).
+  """
   c = config.eval
   if ds.pos is None:
     raise ValueError("clean-v1 evaluation needs ground-truth 'pos' in the "
                      "dataset (used for scoring only)")
-  obs = jnp.asarray(ds.obs)
-  embedding = np.asarray(p2v_lib.embed_nodes(net, params, obs), np.float32)
+  embedding = np.asarray(
+      p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
   atomic_save_npy(os.path.join(workdir, "embedding.npy"), embedding)
   pairs = planning.test_pairs(ds.num_frames, c.episodes, c.seed)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
@@ -76,8 +80,13 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       baselines[name] = run(LocalMetricGoalCost(metric),
                             (lm_params, *features))[0]["success_rate"]
     elif name == "random":
-      rnet, rparams = build_embedding(config, ds.obs, config.seed + 1000)
-      remb = p2v_lib.embed_nodes(rnet, rparams, obs)
+      # every learned part untrained: for images, the conv encoder too
+      rmetric, rlm_params = models.build_local_metric(config, ds.obs,
+                                                      config.seed + 1000)
+      rinputs = models.phi_inputs(config, rmetric, rlm_params, ds.obs)
+      rnet, rparams = models.build_embedding(config, rinputs,
+                                             config.seed + 1000)
+      remb = p2v_lib.embed_nodes(rnet, rparams, jnp.asarray(rinputs))
       baselines[name] = run(planning.embedding_cost, remb)[0]["success_rate"]
     elif name == "oracle":
       baselines[name] = run(position_cost,
@@ -98,6 +107,42 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
           "sptm_1step": "greedy on the local metric score f(n, g)",
           "random": "Phi with untrained weights, same architecture"},
   }
+
+
+def heldout_goal_cost(cand, goal_ids, aux):
+  """||Phi(n) - Phi(goal frame)|| where goals are frames, not nodes."""
+  node_emb, goal_emb = aux
+  return p2v_lib.safe_norm(node_emb[cand] - goal_emb[goal_ids][:, None])
+
+
+def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
+                     lm_params, net, params, graph: graph_lib.Graph,
+                     ds: TrajectoryDataset) -> float:
+  """`clean-v1-heldout`: start and goal frames never seen in training.
+
+  The agent places the start frame on the graph at the node its local
+  metric scores closest (no ground truth), embeds the goal frame with Phi,
+  and walks greedily; success is the true distance from its node to the
+  goal frame's position.
+  """
+  c = config.eval
+  rng = np.random.default_rng(c.seed + 1)
+  pairs = rng.integers(0, heldout.num_frames, (c.episodes, 2))
+  start_frames = heldout.obs[pairs[:, 0]]
+  start_nodes, _ = nbr_lib.nearest_nodes(metric, lm_params, start_frames,
+                                         ds.obs)
+  inputs = models.phi_inputs(config, metric, lm_params, ds.obs)
+  node_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(inputs))
+  goal_inputs = models.phi_inputs(config, metric, lm_params,
+                                  heldout.obs[pairs[:, 1]])
+  goal_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(goal_inputs))
+  paths = np.asarray(planning.greedy_walks(
+      graph, (node_emb, goal_emb), jnp.asarray(start_nodes),
+      jnp.arange(c.episodes), goal_cost=heldout_goal_cost,
+      horizon=c.horizon))
+  dist = np.linalg.norm(ds.pos[paths] - heldout.pos[pairs[:, 1]][:, None],
+                        axis=-1)
+  return float(np.mean((dist < c.success_radius).any(axis=1)))
 
 
 def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,

@@ -164,11 +164,15 @@ def init_state(params: nnx.State,
 
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
-                     batch_size: int, steps_per_call: int, seed: int):
+                     batch_size: int, steps_per_call: int, seed: int,
+                     unroll: bool = False):
   """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
 
   Each step draws its batch from `fold_in(key(seed), step)`, so results do
   not depend on how steps are grouped into calls or on restarts.
+  `unroll=True` unrolls the scan: XLA's CPU backend runs convolutions inside
+  a while loop about 30x slower than outside one (measured: 550 vs 17 ms
+  per siamese conv step), so conv metrics unroll a short chunk.
   """
   base_key = jax.random.key(seed)
 
@@ -189,7 +193,7 @@ def make_train_chunk(metric: LocalMetric,
 
   def chunk(state: LocalMetricState, data: PairData):
     state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
-                                 None, length=steps_per_call)
+                                 None, length=steps_per_call, unroll=unroll)
     return state, {"local_metric/loss": jnp.mean(losses)}
 
   return jax.jit(chunk, donate_argnums=0)

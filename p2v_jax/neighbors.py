@@ -88,6 +88,68 @@ def select_neighbors(scores: jax.Array, query_idx: jax.Array,
   return idx, score, valid
 
 
+def block_scores(metric: LocalMetric, params, query: Any, keys: Any,
+                 key_valid: jax.Array, key_block: int) -> jax.Array:
+  """Scores of C encoded queries against N_pad encoded keys: [C, N_pad].
+
+  Keys are visited in blocks of `key_block` inside `lax.map`, so each
+  block's [C, key_block, hidden] activations stay in cache (about 2.5x
+  faster on CPU than one [C, N, hidden] pass); padded keys score +inf.
+  """
+  blocks = jax.tree_util.tree_map(
+      lambda f: f.reshape(-1, key_block, *f.shape[1:]), keys)
+  query = jax.tree_util.tree_map(lambda f: f[:, None], query)
+  per_block = jax.lax.map(
+      lambda block: metric.combine(
+          params, query, jax.tree_util.tree_map(lambda f: f[None], block)),
+      blocks)  # [num_blocks, C, key_block]
+  c = jax.tree_util.tree_leaves(query)[0].shape[0]
+  scores = jnp.moveaxis(per_block, 0, 1).reshape(c, -1)
+  return jnp.where(key_valid[None], scores, jnp.inf)
+
+
+def pad_keys(features: Any, key_block: int) -> tuple[Any, jax.Array]:
+  """Pads encoded keys to a multiple of `key_block`: (features, valid)."""
+  n = jax.tree_util.tree_leaves(features)[0].shape[0]
+  pad = (-n) % key_block
+  padded = jax.tree_util.tree_map(
+      lambda f: jnp.pad(f, [(0, pad)] + [(0, 0)] * (f.ndim - 1)), features)
+  return padded, jnp.arange(n + pad) < n
+
+
+@functools.lru_cache(maxsize=None)
+def _nearest_chunk(metric: LocalMetric, key_block: int):
+  def chunk(params, query, keys, key_valid):
+    scores = block_scores(metric, params, query, keys, key_valid, key_block)
+    return jnp.argmin(scores, axis=1), jnp.min(scores, axis=1)
+  return jax.jit(chunk)
+
+
+def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
+                  node_obs: np.ndarray, chunk_size: int = 128,
+                  key_block: int = 256) -> tuple[np.ndarray, np.ndarray]:
+  """For each query observation, the node its local metric scores closest.
+
+  Returns:
+    idx int32 [P], score float32 [P].
+  """
+  query_features, _ = encode_all(metric, params, query_obs)
+  _, key_features = encode_all(metric, params, node_obs)
+  keys, key_valid = pad_keys(key_features, key_block)
+  fn = _nearest_chunk(metric, key_block)
+  p = len(query_obs)
+  idx, score = np.empty(p, np.int32), np.empty(p, np.float32)
+  for lo in range(0, p, chunk_size):
+    rows = np.arange(lo, min(lo + chunk_size, p))
+    pad = chunk_size - len(rows)
+    q = jax.tree_util.tree_map(
+        lambda f, r=rows, pd=pad: jnp.pad(
+            f[r], [(0, pd)] + [(0, 0)] * (f.ndim - 1)), query_features)
+    i, sc = jax.device_get(fn(params, q, keys, key_valid))
+    idx[rows], score[rows] = i[:len(rows)], sc[:len(rows)]
+  return idx, score
+
+
 @functools.lru_cache(maxsize=None)
 def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
                       key_block: int, min_score: float = -np.inf,
@@ -103,16 +165,9 @@ def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
 
   def chunk(params, features, key_valid, query_idx, forced):
     query_features, key_features = features
-    query = jax.tree_util.tree_map(lambda f: f[query_idx][:, None],
-                                   query_features)
-    blocks = jax.tree_util.tree_map(
-        lambda f: f.reshape(-1, key_block, *f.shape[1:]), key_features)
-    block_scores = jax.lax.map(
-        lambda block: metric.combine(
-            params, query, jax.tree_util.tree_map(lambda f: f[None], block)),
-        blocks)  # [num_blocks, C, key_block]
-    scores = jnp.moveaxis(block_scores, 0, 1).reshape(query_idx.shape[0], -1)
-    scores = jnp.where(key_valid[None], scores, jnp.inf)
+    query = jax.tree_util.tree_map(lambda f: f[query_idx], query_features)
+    scores = block_scores(metric, params, query, key_features, key_valid,
+                          key_block)
     return select_neighbors(scores, query_idx, forced, num_neighbors, radius,
                             min_score, min_neighbors, fallback_radius)
 
@@ -138,11 +193,9 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   k = min(num_neighbors, n - 1)
   start = time.perf_counter()
   features = encode_all(metric, params, obs)
-  key_pad = (-n) % key_block
-  key_valid = jnp.arange(n + key_pad) < n
-  features = jax.tree_util.tree_map(
-      lambda f: jnp.pad(f, [(0, key_pad)] + [(0, 0)] * (f.ndim - 1)),
-      features)
+  query_features, key_features = features
+  key_features, key_valid = pad_keys(key_features, key_block)
+  features = (query_features, key_features)
   chunk_fn = make_chunk_search(metric, k, radius, key_block, min_score,
                                min_neighbors, fallback_radius)
   out_idx = np.empty((n, k), np.int32)

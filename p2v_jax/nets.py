@@ -141,3 +141,115 @@ class StateEmbedding(nnx.Module):
   def __call__(self, obs: jax.Array) -> jax.Array:
     return self.mlp(fourier_features(self.normalize(obs),
                                      self.fourier_octaves))
+
+
+def space_to_depth(images: jax.Array, block: int) -> jax.Array:
+  """[B, H, W, C] -> [B, H/block, W/block, C*block^2] (blocks as channels).
+
+  On XLA's CPU backend a first convolution over 64x64 pixels dominates the
+  cost; folding 4x4 blocks into channels makes it a cheap 16x16 one.
+  """
+  b, h, w, c = images.shape
+  x = images.reshape(b, h // block, block, w // block, block, c)
+  return x.transpose(0, 1, 3, 2, 4, 5).reshape(b, h // block, w // block,
+                                               block * block * c)
+
+
+def as_image_batch(obs: jax.Array) -> jax.Array:
+  """uint8 [B, H, W] or [B, H, W, C] -> float32 [B, H, W, C] in [0, 1]."""
+  x = obs.astype(jnp.float32) / 255.0
+  return x[..., None] if x.ndim == 3 else x
+
+
+class ConvEncoder(nnx.Module):
+  """64x64 grey image -> [latent]: space-to-depth, 3 convs, 2 dense."""
+
+  def __init__(self, in_channels: int = 1, *, block: int = 4,
+               channels: Sequence[int] = (32, 32, 64), dense: int = 128,
+               latent: int = 32, image_size: int = 64, rngs: nnx.Rngs):
+    self.block = block
+    c_in = in_channels * block * block
+    strides = (1,) + (2,) * (len(channels) - 1)
+    self.convs = nnx.List([
+        nnx.Conv(a, b, kernel_size=(3, 3), strides=(s, s), padding="SAME",
+                 rngs=rngs)
+        for a, b, s in zip((c_in, *channels[:-1]), channels, strides)])
+    side = image_size // block // 2 ** (len(channels) - 1)
+    self.dense = nnx.Linear(side * side * channels[-1], dense, rngs=rngs)
+    self.out = nnx.Linear(dense, latent, rngs=rngs)
+
+  def __call__(self, obs: jax.Array) -> jax.Array:
+    """uint8 [B, 64, 64(, C)] -> float32 [B, latent]."""
+    x = space_to_depth(as_image_batch(obs), self.block)
+    for conv in self.convs:
+      x = jax.nn.relu(conv(x))
+    x = jax.nn.relu(self.dense(x.reshape(x.shape[0], -1)))
+    return self.out(x)
+
+  def flops_per_image(self, image_size: int = 64) -> int:
+    side = image_size // self.block
+    flops = 0
+    for conv in self.convs:
+      side //= conv.strides[0] if isinstance(conv.strides, tuple) else (
+          conv.strides)
+      k = conv.kernel_size[0] * conv.kernel_size[1]
+      flops += 2 * side * side * k * conv.in_features * conv.out_features
+    for layer in (self.dense, self.out):
+      flops += 2 * layer.in_features * layer.out_features
+    return flops
+
+
+def _l2(a: jax.Array, b: jax.Array) -> jax.Array:
+  """||a - b|| over the last axis, zero (finite) gradient at a = b."""
+  sq = jnp.sum((a - b) ** 2, axis=-1)
+  safe = jnp.where(sq > 0, sq, 1.0)
+  return jnp.where(sq > 0, jnp.sqrt(safe), 0.0)
+
+
+class SiameseMetric(nnx.Module):
+  """f(x, x') = ||E(x) - E(x')||, E a shared conv encoder (paper §A.1.2's
+  L2 variant). Scoring all pairs is a distance between embeddings."""
+
+  def __init__(self, *, latent: int = 32, rngs: nnx.Rngs, **encoder_kw):
+    self.encoder = ConvEncoder(latent=latent, rngs=rngs, **encoder_kw)
+
+  def encode(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    z = self.encoder(obs)
+    return z, z
+
+  def combine(self, query: jax.Array, key: jax.Array) -> jax.Array:
+    return _l2(query, key)
+
+  def __call__(self, x: jax.Array, x_other: jax.Array) -> jax.Array:
+    return _l2(self.encoder(x), self.encoder(x_other))
+
+  def pair_flops(self) -> int:
+    return 3 * self.encoder.out.out_features
+
+
+class StackedConvMetric(nnx.Module):
+  """f(x, x') from the two frames stacked as channels (paper §A.1.2).
+
+  Every pair goes through the whole network, so all-pairs scoring is
+  expensive; use it to rerank candidates (see neighbors.rerank).
+  """
+
+  def __init__(self, *, rngs: nnx.Rngs, **encoder_kw):
+    self.trunk = ConvEncoder(in_channels=2, latent=1, rngs=rngs, **encoder_kw)
+
+  def encode(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return obs, obs
+
+  def combine(self, query: jax.Array, key: jax.Array) -> jax.Array:
+    """Broadcast [..., H, W] frames to pairs, stack, score: [...]."""
+    shape = jnp.broadcast_shapes(query.shape, key.shape)
+    q = jnp.broadcast_to(query, shape).reshape(-1, *shape[-2:])
+    k = jnp.broadcast_to(key, shape).reshape(-1, *shape[-2:])
+    return self(q, k).reshape(shape[:-2])
+
+  def __call__(self, x: jax.Array, x_other: jax.Array) -> jax.Array:
+    pair = jnp.stack([x, x_other], axis=-1)  # [B, H, W, 2] uint8
+    return self.trunk(pair)[:, 0]
+
+  def pair_flops(self) -> int:
+    return self.trunk.flops_per_image()

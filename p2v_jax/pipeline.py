@@ -26,8 +26,8 @@ import optax
 from p2v_jax import evaluation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm_lib
+from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
-from p2v_jax import nets
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
@@ -82,31 +82,20 @@ def load_dataset(config, workdir: str,
   return ds
 
 
+def load_heldout(config, workdir: str,
+                 make_heldout: DatasetFactory) -> TrajectoryDataset:
+  """Fresh rollouts for `clean-v1-heldout`, cached in workdir/heldout.npz."""
+  path = os.path.join(workdir, "heldout.npz")
+  if os.path.exists(path):
+    return TrajectoryDataset.load(path)
+  ds = make_heldout(config)
+  ds.save(path)
+  return ds
+
+
 def without_ground_truth(ds: TrajectoryDataset) -> TrajectoryDataset:
   """The view of a dataset that training is allowed to see."""
   return dataclasses.replace(ds, pos=None)
-
-
-def build_local_metric(config, obs: np.ndarray):
-  c = config.local_metric
-  if obs.ndim != 2:
-    raise ValueError(f"local metric for obs of shape {obs.shape[1:]} is not "
-                     "implemented (state input only)")
-  mean, std = obs.mean(0), obs.std(0)
-  net, params = nets.init_network(
-      lambda rngs: nets.StatePairMetric(
-          obs.shape[1], mean, std, embed=c.embed, hidden=tuple(c.hidden),
-          rngs=rngs), config.seed)
-  return lm_lib.LocalMetric(net, c.loss), params
-
-
-def build_embedding(config, obs: np.ndarray, seed: int):
-  c = config.plan2vec
-  mean, std = obs.mean(0), obs.std(0)
-  return nets.init_network(
-      lambda rngs: nets.StateEmbedding(
-          obs.shape[1], mean, std, hidden=tuple(c.hidden), latent=c.latent,
-          fourier_octaves=c.fourier_octaves, rngs=rngs), seed)
 
 
 def learning_rate(peak: float, schedule: str, steps: int):
@@ -125,11 +114,13 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   train_ids, held_ids = pairs_lib.split_trajectories(
       train_ds, c.holdout_fraction, config.seed)
   tables = pairs_lib.build_pair_tables(train_ds, train_ids, c.max_k)
-  metric, params = build_local_metric(config, train_ds.obs)
+  metric, params = models.build_local_metric(config, train_ds.obs,
+                                             config.seed)
   optimizer = optax.adam(c.learning_rate)
   state = lm_lib.init_state(params, optimizer)
   chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
-                                  c.steps_per_call, config.seed)
+                                  c.steps_per_call, config.seed,
+                                  unroll=train_ds.is_image)
   data = lm_lib.PairData.from_tables(train_ds.obs, tables)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "local_metric"))
   state = run_resumable(
@@ -178,11 +169,11 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
   return graph_lib.from_neighbors(idx, score, valid, c.min_cost), seconds
 
 
-def train_plan2vec(config, train_ds: TrajectoryDataset,
-                   graph: graph_lib.Graph, workdir: str,
-                   writer: MetricWriter):
+def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
+                   workdir: str, writer: MetricWriter):
+  """Value iteration on the graph; `inputs` [N, F] from models.phi_inputs."""
   c = config.plan2vec
-  net, params = build_embedding(config, train_ds.obs, config.seed + 7)
+  net, params = models.build_embedding(config, inputs, config.seed + 7)
   optimizer = optax.adam(learning_rate(c.learning_rate, c.lr_schedule,
                                        c.steps))
   state = p2v_lib.init_state(params, optimizer)
@@ -191,8 +182,9 @@ def train_plan2vec(config, train_ds: TrajectoryDataset,
       rollout_agents=c.rollout_agents, rollout_horizon=c.rollout_horizon,
       epsilon=c.epsilon, her_fraction=c.her_fraction,
       target_tau=c.target_tau, steps_per_call=c.steps_per_call,
-      refresh_every=c.refresh_every, seed=config.seed, huber_delta=c.huber_delta)
-  obs = jnp.asarray(train_ds.obs)
+      refresh_every=c.refresh_every, seed=config.seed,
+      huber_delta=c.huber_delta)
+  obs = jnp.asarray(inputs)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
   state = run_resumable(
       stage="plan2vec", state=state,
@@ -208,7 +200,9 @@ STAGES = ("data", "local_metric", "graph", "plan2vec", "eval")
 
 def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
                        make_dataset: DatasetFactory | None = None,
-                       stop_after: str = "eval") -> dict[str, Any]:
+                       stop_after: str = "eval",
+                       make_heldout: DatasetFactory | None = None
+                       ) -> dict[str, Any]:
   """Runs (or resumes) the pipeline; writes and returns results.json.
 
   `stop_after` ends the run after one of STAGES (its outputs stay in the
@@ -254,14 +248,21 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
   partial["graph"] = graph_stats
   if stop_after == "graph":
     return partial
+  inputs = models.phi_inputs(config, metric, lm_params, train_ds.obs)
   net, params = timed(
-      "plan2vec", lambda: train_plan2vec(config, train_ds, graph, workdir,
+      "plan2vec", lambda: train_plan2vec(config, inputs, graph, workdir,
                                          writer))
   if stop_after == "plan2vec":
     return partial
   results = timed("eval", lambda: evaluation.evaluate_run(
-      config, ds, graph, metric, lm_params, net, params, workdir,
-      build_embedding))
+      config, ds, graph, metric, lm_params, net, params, inputs, workdir))
+  if config.eval.heldout:
+    if make_heldout is None:
+      raise ValueError("eval.heldout needs a make_heldout dataset factory")
+    results["heldout_success_rate"] = timed(
+        "eval_heldout", lambda: evaluation.evaluate_heldout(
+            config, load_heldout(config, workdir, make_heldout), metric,
+            lm_params, net, params, graph, ds))
   results.update(graph=graph_stats, local_metric=accuracy,
                  timings_s=dict(timings, total=round(sum(timings.values()),
                                                       3)))

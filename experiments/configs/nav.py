@@ -18,8 +18,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     raise ValueError(f"config arg must be '<layout>_<obs>[,smoke]', got "
                      f"{arg!r}")
   layout, obs = name.rsplit("_", 1)
-  if obs != "state":
-    raise ValueError(f"obs={obs!r} is not implemented yet (state only)")
+  if obs not in ("state", "image"):
+    raise ValueError(f"obs must be 'state' or 'image', got {obs!r}")
+  image = obs == "image"
 
   c = ml_collections.ConfigDict()
   c.seed = 0
@@ -47,6 +48,12 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.local_metric.checkpoint_every = 1000
   c.local_metric.holdout_fraction = 0.1
   c.local_metric.eval_pairs_per_class = 1000
+  # image input (ignored for states)
+  c.local_metric.arch = "siamese"  # or "stacked" (channel-stacked frames)
+  c.local_metric.conv_block = 8  # space-to-depth block of the first layer
+  c.local_metric.conv_channels = (32, 64)
+  c.local_metric.conv_dense = 128
+  c.local_metric.conv_latent = 32
 
   c.graph = ml_collections.ConfigDict()
   c.graph.radius = 1.0  # keep edges with min_score <= f(x, x') <= radius
@@ -60,6 +67,8 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.graph.key_block = 256
 
   c.plan2vec = ml_collections.ConfigDict()
+  # images: an MLP head over the siamese metric's frozen conv encoder
+  c.plan2vec.input = "local_metric_features"
   c.plan2vec.latent = 64  # measured: see BUILD.md, latent sweep
   c.plan2vec.hidden = (128, 128)
   c.plan2vec.fourier_octaves = 3  # input features sin/cos(2^k pi x), k < 3
@@ -83,6 +92,15 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.eval.success_radius = 0.04
   c.eval.seed = 2024
   c.eval.baselines = ("sptm_1step", "random", "oracle", "dijkstra")
+  c.eval.heldout = image  # clean-v1-heldout on fresh rollouts
+  c.eval.heldout_rollouts = 100
+  c.eval.heldout_seed = 777
+
+  if image:
+    c.local_metric.batch_size = 128
+    c.local_metric.steps = 2000
+    c.local_metric.steps_per_call = 10  # unrolled (see local_metric.py)
+    c.plan2vec.fourier_octaves = 0
 
   if smoke:
     c.data.n_rollouts = 100
