@@ -13,6 +13,7 @@ import tempfile
 
 from absl import app
 from absl import flags
+from absl import logging
 
 from experiments import common
 from experiments.configs import nav
@@ -33,6 +34,7 @@ flags.mark_flag_as_required("out")
 def main(argv):
   if len(argv) > 1:
     raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+  logging.set_verbosity(logging.WARNING)  # orbax logs every save at INFO
   given = {name: flag.value for name, flag in
            (("n", _N), ("repeats", _REPEATS)) if flags.FLAGS[name].present}
   if _SMOKE.value:

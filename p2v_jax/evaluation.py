@@ -186,3 +186,13 @@ def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   trimmed = [p[:h + 1] if ok else p for p, ok, h in zip(paths, success, hops)]
   viz.plot_plans(os.path.join(out, "plans.png"), ds.pos, trimmed, goals,
                  success, walls=walls)
+  if ds.is_image:
+    idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
+    queries = rng.choice(n, 5, replace=False)
+    order = np.argsort(np.where(mask[queries], cost[queries], np.inf), 1)
+    nbrs = np.take_along_axis(np.where(mask[queries], idx[queries], -1),
+                              order, 1)[:, :6]
+    nbr_cost = np.take_along_axis(cost[queries], order, 1)[:, :6]
+    viz.plot_frame_neighbors(
+        os.path.join(out, "frame_neighbors.png"), ds.obs, queries, nbrs,
+        nbr_cost, [f"traj {ds.traj_id[q]} / t {ds.t[q]}" for q in queries])

@@ -227,3 +227,88 @@ def trajectory_neighbors(prev_index: np.ndarray,
                          next_index: np.ndarray) -> np.ndarray:
   """int32 [N, 2]: each frame's previous and next frame (-1 where none)."""
   return np.stack([prev_index, next_index], axis=1).astype(np.int32)
+
+
+@functools.lru_cache(maxsize=None)
+def _pixel_knn_chunk(num_candidates: int):
+  def chunk(query, keys, key_sq, query_idx):
+    # ||q - k||^2 = |q|^2 + |k|^2 - 2 q.k : one matrix product per chunk
+    d = (jnp.sum(query**2, 1)[:, None] + key_sq[None]
+         - 2.0 * query @ keys.T)
+    d = d.at[jnp.arange(query.shape[0]), query_idx].set(jnp.inf)
+    neg, idx = jax.lax.top_k(-d, num_candidates)
+    return idx.astype(jnp.int32), -neg
+  return jax.jit(chunk)
+
+
+def pixel_candidates(obs: np.ndarray, num_candidates: int,
+                     chunk_size: int = 512) -> np.ndarray:
+  """The `num_candidates` nearest frames in pixel space (L2), self
+  excluded, by chunked matrix products: int32 [N, M]."""
+  flat = jnp.asarray(obs.reshape(len(obs), -1), jnp.float32) / 255.0
+  key_sq = jnp.sum(flat**2, 1)
+  fn = _pixel_knn_chunk(num_candidates)
+  n = len(obs)
+  out = np.empty((n, num_candidates), np.int32)
+  for lo in range(0, n, chunk_size):
+    rows = np.arange(lo, min(lo + chunk_size, n))
+    q = np.pad(rows, (0, chunk_size - len(rows)))
+    idx, _ = fn(flat[q], flat, key_sq, jnp.asarray(q))
+    out[rows] = np.asarray(idx)[:len(rows)]
+  return out
+
+
+def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
+                     cand: np.ndarray, batch_size: int = 2048) -> np.ndarray:
+  """Local-metric scores of each row against its candidates: [N, M].
+
+  Pairs go through `metric.scores` in fixed-size batches on the host (no
+  `lax.map`: XLA-CPU convolutions inside loops are slow, see
+  local_metric.make_train_chunk).
+  """
+  from p2v_jax.local_metric import score_pairs  # local: avoid a cycle
+  n, m = cand.shape
+  first = np.repeat(np.arange(n, dtype=np.int32), m)
+  return score_pairs(metric, params, obs, first, cand.reshape(-1),
+                     batch_size).reshape(n, m)
+
+
+def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
+           num_neighbors: int, radius: float) -> dict[str, np.ndarray]:
+  """Neighbours from scored candidates, in `search_neighbors`' layout.
+
+  Keeps up to K candidates with score <= radius (lowest first), plus the
+  forced (trajectory) neighbours, which are always kept.
+  """
+  n, m = cand.shape
+  k = num_neighbors
+  scores = np.where(scores <= radius, scores, np.inf)
+  order = np.argsort(scores, axis=1, kind="stable")
+  idx = np.take_along_axis(cand, order, 1)
+  score = np.take_along_axis(scores, order, 1)
+  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k, 1)
+  out_score = np.full((n, k), np.inf, np.float32)
+  out_valid = np.zeros((n, k), bool)
+  for i in range(n):
+    keep = [j for j in forced[i] if j >= 0]
+    for j, s in zip(idx[i], score[i]):
+      if len(keep) >= k or not np.isfinite(s):
+        break
+      if j not in keep:
+        keep.append(int(j))
+    row_scores = dict(zip(idx[i].tolist(), score[i].tolist()))
+    out_idx[i, :len(keep)] = keep
+    out_score[i, :len(keep)] = [row_scores.get(j, radius) for j in keep]
+    out_valid[i, :len(keep)] = True
+  return dict(idx=out_idx, score=out_score, valid=out_valid)
+
+
+def edge_recall(found_idx: np.ndarray, found_valid: np.ndarray,
+                exact_idx: np.ndarray, exact_valid: np.ndarray) -> float:
+  """Fraction of the exact search's edges (rows given) that `found` has."""
+  hit = total = 0
+  for fi, fv, ei, ev in zip(found_idx, found_valid, exact_idx, exact_valid):
+    exact = set(ei[ev].tolist())
+    total += len(exact)
+    hit += len(exact & set(fi[fv].tolist()))
+  return hit / max(total, 1)

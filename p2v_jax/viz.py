@@ -533,3 +533,40 @@ def plot_plans(path, pos, paths, goals, successes, walls=None):
   fig.legend(handles=handles, loc='outside lower center', ncol=4, fontsize=8)
   ax.set_title(f'Greedy plans: {n_ok} of {n_plans} reached the goal')
   return _save(fig, path)
+
+
+def plot_frame_neighbors(path, obs, queries, neighbors, scores, labels=None):
+  """Sample frames (left column) beside their graph neighbours.
+
+  Args:
+    path: output PNG.
+    obs: uint8 [N, H, W] frames.
+    queries: int [S] query frame indices.
+    neighbors: int [S, K] neighbour indices per query (-1 = none).
+    scores: float [S, K] local-metric score of each neighbour.
+    labels: optional list of S strings (e.g. 'traj 3 / t 4').
+  """
+  queries = np.asarray(queries)
+  neighbors = np.asarray(neighbors)
+  s, k = neighbors.shape
+  fig = _new_figure(figsize=(1.3 * (k + 1), 1.45 * s))
+  for r in range(s):
+    for c in range(k + 1):
+      ax = fig.add_subplot(s, k + 1, r * (k + 1) + c + 1)
+      ax.set_xticks([])
+      ax.set_yticks([])
+      idx = queries[r] if c == 0 else neighbors[r, c - 1]
+      if idx < 0:
+        ax.axis('off')
+        continue
+      ax.imshow(obs[idx], cmap='gray', vmin=0, vmax=255)
+      if c == 0:
+        ax.set_title(labels[r] if labels else f'frame {idx}', fontsize=7)
+        for spine in ax.spines.values():
+          spine.set_edgecolor('tab:red')
+          spine.set_linewidth(2)
+      else:
+        ax.set_title(f'f={scores[r, c - 1]:.2f}', fontsize=7)
+  fig.suptitle('sample frames (red) and their graph neighbours, '
+               'local-metric score above each', fontsize=9)
+  return _save(fig, path)

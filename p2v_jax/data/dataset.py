@@ -138,6 +138,11 @@ def validate(ds: TrajectoryDataset, source: str) -> None:
   if obs.dtype == np.uint8:
     if obs.ndim not in (3, 4):
       fail(f"image 'obs' must be uint8 [N,H,W] or [N,H,W,C], got {obs.shape}")
+  elif obs.ndim >= 3:
+    nan = (" and contains NaN" if np.issubdtype(obs.dtype, np.floating)
+           and np.isnan(obs).any() else "")
+    fail(f"image 'obs' must be uint8 [N,H,W] or [N,H,W,C], got {obs.dtype} "
+         f"{obs.shape}{nan}")
   elif obs.dtype == np.float32:
     if obs.ndim != 2:
       fail(f"state 'obs' must be float32 [N,D], got shape {obs.shape}")

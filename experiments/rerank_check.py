@@ -1,0 +1,48 @@
+r"""Candidate recall of the stacked image metric against exact all-pairs.
+
+  python -m experiments.rerank_check --workdir=workdirs/rerank \
+      [--n_rollouts=1000 --rows=200 --num_candidates=32 --layout=c_maze]
+
+Generates c_maze images, trains the channel-stacked local metric, builds
+the graph from pixel-space candidates reranked by it, and scores `rows`
+random nodes against all N exactly; prints and writes WORKDIR/recall.json.
+"""
+
+import json
+import os
+
+from absl import app
+from absl import flags
+from absl import logging
+
+from experiments.common import make_dataset
+from experiments.configs import nav
+from p2v_jax import rerank_check
+
+_WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
+_N_ROLLOUTS = flags.DEFINE_integer("n_rollouts", 1000, "Rollouts of 10.")
+_ROWS = flags.DEFINE_integer("rows", 200, "Query rows checked exactly.")
+_CANDIDATES = flags.DEFINE_integer("num_candidates", 32, "Candidates/node.")
+_LAYOUT = flags.DEFINE_string("layout", "c_maze", "Layout.")
+_STEPS = flags.DEFINE_integer("steps", 2000, "Stacked-metric train steps.")
+flags.mark_flags_as_required(["workdir"])
+
+
+def main(argv):
+  del argv
+  logging.set_verbosity(logging.WARNING)
+  config = nav.get_config(f"{_LAYOUT.value}_image")
+  config.local_metric.arch = "stacked"
+  config.local_metric.steps = _STEPS.value
+  config.data.n_rollouts = _N_ROLLOUTS.value
+  out = rerank_check.run(config, make_dataset(config), _WORKDIR.value,
+                         _ROWS.value, _CANDIDATES.value)
+  path = os.path.join(_WORKDIR.value, "recall.json")
+  with open(path + ".tmp", "w") as f:
+    json.dump(out, f, indent=2)
+  os.replace(path + ".tmp", path)
+  print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+  app.run(main)

@@ -1,0 +1,66 @@
+"""Candidates + rerank for the channel-stacked image metric, checked
+against exact all-pairs on a random subset of query rows.
+
+Scoring all N^2 pairs through a conv net that sees both frames is ~N^2 conv
+passes; instead pixel-space nearest neighbours (one matrix product per
+chunk) propose M candidates per node and only those N*M pairs go through
+the stacked network. `recall` is the fraction of the edges exact all-pairs
+finds (on `rows` random nodes) that the candidate stage also finds.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from p2v_jax import neighbors as nbr_lib
+from p2v_jax.data.dataset import TrajectoryDataset
+from p2v_jax.local_metric import score_pairs
+from p2v_jax.metrics import MetricWriter
+
+
+def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
+        num_candidates: int, seed: int = 0) -> dict:
+  """Trains the stacked metric (resumable in workdir), then measures."""
+  from p2v_jax import pipeline  # local: pipeline imports this package
+  os.makedirs(workdir, exist_ok=True)
+  writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
+  train_ds = pipeline.without_ground_truth(ds)
+  start = time.perf_counter()
+  metric, params, accuracy = pipeline.train_local_metric(
+      config, train_ds, workdir, writer)
+  train_s = time.perf_counter() - start
+  forced = nbr_lib.trajectory_neighbors(ds.prev_index(), ds.next_index())
+  c = config.graph
+
+  start = time.perf_counter()
+  cand = nbr_lib.pixel_candidates(ds.obs, num_candidates)
+  candidate_s = time.perf_counter() - start
+  start = time.perf_counter()
+  scores = nbr_lib.score_candidates(metric, params, ds.obs, cand)
+  found = nbr_lib.rerank(cand, scores, forced, num_neighbors=c.num_neighbors,
+                         radius=c.radius)
+  rerank_s = time.perf_counter() - start
+
+  rng = np.random.default_rng(seed)
+  sample = np.sort(rng.choice(ds.num_frames, rows, replace=False))
+  n = ds.num_frames
+  start = time.perf_counter()
+  all_nodes = np.tile(np.arange(n, dtype=np.int32), (rows, 1))
+  exact_scores = score_pairs(metric, params, ds.obs,
+                             np.repeat(sample, n).astype(np.int32),
+                             all_nodes.reshape(-1)).reshape(rows, n)
+  exact_scores[np.arange(rows), sample] = np.inf  # no self-edges
+  exact = nbr_lib.rerank(all_nodes, exact_scores, forced[sample],
+                         num_neighbors=c.num_neighbors, radius=c.radius)
+  exact_s = time.perf_counter() - start
+  recall = nbr_lib.edge_recall(found["idx"][sample], found["valid"][sample],
+                               exact["idx"], exact["valid"])
+  return {"nodes": n, "num_candidates": num_candidates, "rows": rows,
+          "recall": recall, "local_metric": accuracy,
+          "train_s": train_s, "candidate_s": candidate_s,
+          "rerank_s": rerank_s, "search_s": candidate_s + rerank_s,
+          "exact_rows_s": exact_s,
+          "mean_degree": float(found["valid"].sum(1).mean())}

@@ -1,0 +1,106 @@
+"""Image pipeline: conv metrics, candidate search, bad image data, smoke."""
+
+import numpy as np
+import pytest
+
+from experiments.common import make_dataset, make_heldout
+from experiments.configs import nav
+from p2v_jax import local_metric as lm_lib
+from p2v_jax import neighbors, nets, pipeline
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
+
+
+def random_images(n, seed=0):
+  return np.random.default_rng(seed).integers(0, 256, (n, 64, 64)).astype(
+      np.uint8)
+
+
+def test_space_to_depth_is_a_lossless_rearrangement():
+  x = np.arange(2 * 8 * 8 * 1, dtype=np.float32).reshape(2, 8, 8, 1)
+  y = np.asarray(nets.space_to_depth(x, 4))
+  assert y.shape == (2, 2, 2, 16)
+  np.testing.assert_array_equal(np.sort(y.reshape(-1)), x.reshape(-1))
+  # block (0, 1) holds rows 0-3, columns 4-7 of the image
+  np.testing.assert_array_equal(np.sort(y[0, 0, 1]),
+                                np.sort(x[0, :4, 4:8, 0].reshape(-1)))
+
+
+def test_siamese_metric_is_a_distance_and_matches_its_encoder():
+  net, params = nets.init_network(
+      lambda r: nets.SiameseMetric(block=8, channels=(8, 16), rngs=r), 0)
+  metric = lm_lib.LocalMetric(net)
+  x = random_images(6)
+  scores = np.asarray(metric.scores(params, x, x[::-1]))
+  z = np.asarray(net.bind(params).encoder(x))
+  np.testing.assert_allclose(scores, np.linalg.norm(z - z[::-1], axis=1),
+                             rtol=1e-5, atol=1e-5)
+  np.testing.assert_allclose(np.asarray(metric.scores(params, x, x)), 0.0)
+
+
+def test_stacked_metric_combine_matches_pairwise_calls():
+  net, params = nets.init_network(
+      lambda r: nets.StackedConvMetric(block=8, channels=(8, 16), rngs=r), 0)
+  metric = lm_lib.LocalMetric(net)
+  x = random_images(5)
+  grid = np.asarray(metric.combine(params, x[:2, None], x[None, :3]))
+  for i in range(2):
+    for j in range(3):
+      direct = float(metric.scores(params, x[i:i + 1], x[j:j + 1])[0])
+      assert grid[i, j] == pytest.approx(direct, rel=1e-4, abs=1e-5)
+
+
+def test_pixel_candidates_against_brute_force():
+  x = random_images(70, seed=3)
+  cand = neighbors.pixel_candidates(x, 5, chunk_size=32)
+  flat = x.reshape(70, -1).astype(np.float64)
+  d = ((flat[:, None] - flat[None]) ** 2).sum(-1)
+  np.fill_diagonal(d, np.inf)
+  expected = np.argsort(d, axis=1)[:, :5]
+  for i in range(70):
+    assert set(cand[i]) == set(expected[i])
+
+
+def test_rerank_keeps_forced_and_best_under_radius():
+  cand = np.array([[1, 2, 3], [0, 2, 3]], np.int32)
+  scores = np.array([[0.9, 0.2, 1.7], [0.5, 1.2, 0.1]], np.float32)
+  forced = np.array([[3, -1], [-1, -1]], np.int32)
+  out = neighbors.rerank(cand, scores, forced, num_neighbors=3, radius=1.0)
+  assert set(out["idx"][0][out["valid"][0]]) == {3, 2, 1}
+  assert list(out["idx"][1][out["valid"][1]]) == [3, 0]
+  assert out["idx"][1][2] == 1 and not out["valid"][1][2]
+
+
+def test_edge_recall_by_hand():
+  found = np.array([[1, 2, 0]]), np.array([[True, True, False]])
+  exact = np.array([[1, 3, 2]]), np.array([[True, True, True]])
+  assert neighbors.edge_recall(*found, *exact) == pytest.approx(2 / 3)
+
+
+@pytest.mark.parametrize("obs,needle", [
+    (np.zeros((10, 64, 64), np.float32), "must be uint8"),
+    (np.full((10, 64, 64), np.nan, np.float32), "NaN"),
+    (np.zeros((10, 64), np.uint8), "must be uint8 [N,H,W]"),
+    (np.zeros((0, 64, 64), np.uint8), "empty"),
+])
+def test_corrupt_image_dataset_one_line_error(tmp_path, obs, needle):
+  n = len(obs)
+  path = tmp_path / "bad.npz"
+  np.savez(path, obs=obs, traj_id=np.zeros(n, np.int32),
+           t=np.arange(n, dtype=np.int32))
+  with pytest.raises(DataError) as err:
+    TrajectoryDataset.load(path)
+  message = str(err.value)
+  assert str(path) in message and needle in message and "\n" not in message
+
+
+def test_image_smoke_run_learns(tmp_path):
+  config = nav.get_config("c_maze_image,smoke")
+  config.quiet = True
+  config.figures = False
+  results = pipeline.train_and_evaluate(config, str(tmp_path), make_dataset,
+                                        make_heldout=make_heldout)
+  assert results["local_metric"]["accuracy"] >= 0.9
+  assert results["success_rate"] >= 0.9
+  assert results["success_rate"] >= results["baselines"]["random"] + 0.5
+  assert results["success_rate"] >= results["baselines"]["sptm_1step"] + 0.5
+  assert results["heldout_success_rate"] >= 0.7
