@@ -1,15 +1,19 @@
 r"""Times each stage of the pipeline and writes the entries as a JSON list.
 
   python -m experiments.benchmark --out=FILE.json [--n=10000 \
-      --layout=c_maze --repeats=3 --smoke]
+      --layout=c_maze --repeats=3 --smoke --noimage --nopipeline]
 
 --smoke uses n=1000 and one repeat unless --n / --repeats are given.
+--image (the default) also renders n 64x64 frames of the same rollouts
+(timed: the `render_image` entry) and times the image networks of the
+`<layout>_image` config on them.
 """
 
 import json
 import os
 import sys
 import tempfile
+import time
 
 from absl import app
 from absl import flags
@@ -25,6 +29,10 @@ _N = flags.DEFINE_integer("n", 10000, "State points (n // 10 rollouts).")
 _LAYOUT = flags.DEFINE_string("layout", "c_maze", "Layout name or path.")
 _REPEATS = flags.DEFINE_integer("repeats", 3, "Steady-state calls per piece.")
 _SMOKE = flags.DEFINE_bool("smoke", False, "Small, fast settings.")
+_IMAGE = flags.DEFINE_bool(
+    "image", True, "Also time rendering and the image networks (siamese "
+    "local metric, image neighbour search, Plan2Vec over its features) on "
+    "n rendered frames.")
 _PIPELINE = flags.DEFINE_bool(
     "pipeline", True, "Also time one whole c_maze_state pipeline run "
     "(~1 min; the smoke config with --smoke).")
@@ -45,6 +53,21 @@ def main(argv):
   dataset = common.make_dataset(common.nav_data_config(
       settings.layout, max(settings.n // 10, 1), settings.seed))
 
+  image_kw = {}
+  if _IMAGE.value:
+    data_config = common.nav_data_config(
+        settings.layout, max(settings.n // 10, 1), settings.seed)
+    data_config.obs = "image"
+    start = time.perf_counter()
+    image_dataset = common.make_dataset(data_config)
+    render_timing = benchmark.render_timing_from_meta(
+        image_dataset.meta, image_dataset.num_frames)
+    render_timing["wall_s"] = time.perf_counter() - start
+    image_config = nav.get_config("c_maze_image")  # its network sections
+    image_config.layout = settings.layout
+    image_kw = dict(image_dataset=image_dataset, image_config=image_config,
+                    render_timing=render_timing)
+
   def run_pipeline():
     arg = "c_maze_state,smoke" if _SMOKE.value else "c_maze_state"
     config = nav.get_config(arg)
@@ -55,7 +78,7 @@ def main(argv):
   entries = benchmark.run_all(
       settings, dataset,
       log=lambda line: print(line, file=sys.stderr, flush=True),
-      run_pipeline=run_pipeline if _PIPELINE.value else None)
+      run_pipeline=run_pipeline if _PIPELINE.value else None, **image_kw)
   path = os.path.abspath(_OUT.value)
   folder = os.path.dirname(path)
   os.makedirs(folder, exist_ok=True)

@@ -13,7 +13,12 @@ compile).
 
 Entry names are a stable contract: `matmul_f32`,
 `local_metric_train_step_state`, `local_metric_allpairs_state`,
-`plan2vec_update_state`, `greedy_plan_query` and `dijkstra_query_scipy`.
+`plan2vec_update_state`, `greedy_plan_query` and `dijkstra_query_scipy`;
+given an image dataset, also (IMAGE_NAMES) `render_image`,
+`local_metric_train_step_image`, `image_neighbor_search` and
+`plan2vec_update_image`, with the networks of the image config (siamese conv
+local metric, Phi an MLP head over its frozen encoder). Rendering is timed
+by the caller (this module never imports mujoco) and passed in as a dict.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +37,7 @@ from flax import nnx
 
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm
+from p2v_jax import models
 from p2v_jax import neighbors
 from p2v_jax import nets
 from p2v_jax import planning
@@ -43,6 +49,8 @@ Entry = dict[str, Any]
 REQUIRED_NAMES = ("matmul_f32", "local_metric_train_step_state",
                   "local_metric_allpairs_state", "plan2vec_update_state",
                   "greedy_plan_query", "dijkstra_query_scipy")
+IMAGE_NAMES = ("render_image", "local_metric_train_step_image",
+               "image_neighbor_search", "plan2vec_update_image")
 ROLLOUT_LEN = 10
 
 
@@ -74,6 +82,12 @@ class Settings:
     greedy_queries: (start, goal) pairs in the greedy batch.
     greedy_horizon: steps of each greedy walk.
     dijkstra_sources: single-source Dijkstra calls per timed repeat.
+    image_lm_batch: image local-metric train batch (pairs).
+    image_lm_steps_per_call: train steps per unrolled image chunk (XLA-CPU
+      convolutions inside a while loop are ~30x slower, so the chunk is
+      unrolled and kept short).
+    image_lm_train_steps: further image local-metric training (untimed)
+      before the image neighbour search.
   """
 
   n: int = 10000
@@ -96,11 +110,15 @@ class Settings:
   greedy_queries: int = 500
   greedy_horizon: int = 50
   dijkstra_sources: int = 10
+  image_lm_batch: int = 128
+  image_lm_steps_per_call: int = 10
+  image_lm_train_steps: int = 300
 
 
 def smoke_settings(**overrides: Any) -> Settings:
   """Small settings (n 1000, one repeat) that finish in seconds."""
-  values = dict(n=1000, repeats=1, lm_train_steps=300, dijkstra_sources=5)
+  values = dict(n=1000, repeats=1, lm_train_steps=300, dijkstra_sources=5,
+                image_lm_train_steps=0)
   values.update(overrides)
   return Settings(**values)
 
@@ -199,6 +217,7 @@ class _Context:
 
   settings: Settings
   dataset: Any = None
+  config: Any = None  # the image config (models.* read it); None for states
   metric: lm.LocalMetric | None = None
   metric_params: Any = None
   graph: graph_lib.Graph | None = None
@@ -275,6 +294,28 @@ def bench_allpairs(ctx: _Context) -> Entry:
       **_timing_fields(first, steady, compile_s, s.allpairs_repeats))
 
 
+def _plan2vec_call_flops(s: Settings, forward: int, latent: int, n: int,
+                         k: int) -> tuple[int, int, int]:
+  """(pairs per step, neighbour distances per step, FLOPs per chunk call).
+
+  Args:
+    s: the chunk's batch settings.
+    forward: matmul FLOPs of one Phi forward on one point.
+    latent: Phi's embedding size.
+    n: graph nodes.
+    k: neighbour slots per node.
+  """
+  batch = s.p2v_uniform_batch + s.p2v_rollout_agents * s.p2v_rollout_horizon
+  # 3 elementwise FLOPs (sub, square, add) per embedding coordinate of each
+  # neighbour distance, in the rollouts and in the Bellman targets.
+  distances = (s.p2v_rollout_agents * s.p2v_rollout_horizon + batch) * k
+  per_step = 3 * forward * 2 * batch + 3 * latent * distances
+  # refresh_every=1: the target embeddings of all n nodes are recomputed
+  # every step, as in the default config.
+  per_call = s.p2v_steps_per_call * (n * forward + per_step)
+  return batch, distances, per_call
+
+
 def bench_plan2vec(ctx: _Context) -> Entry:
   """Times the jitted Plan2Vec chunk on the graph."""
   s, ds = ctx.settings, ctx.dataset
@@ -297,14 +338,8 @@ def bench_plan2vec(ctx: _Context) -> Entry:
 
   n, k = ctx.graph.idx.shape
   forward = embedding_forward_flops(net, state.params)
-  batch = s.p2v_uniform_batch + s.p2v_rollout_agents * s.p2v_rollout_horizon
-  # 3 elementwise FLOPs (sub, square, add) per embedding coordinate of each
-  # neighbour distance, in the rollouts and in the Bellman targets.
-  distances = (s.p2v_rollout_agents * s.p2v_rollout_horizon + batch) * k
-  per_step = 3 * forward * 2 * batch + 3 * s.p2v_latent * distances
-  # refresh_every=1: the target embeddings of all n nodes are recomputed
-  # every step, as in the default config.
-  per_call = s.p2v_steps_per_call * (n * forward + per_step)
+  batch, distances, per_call = _plan2vec_call_flops(s, forward, s.p2v_latent,
+                                                    n, k)
   calls_per_s = 1.0 / steady
   return dict(
       name="plan2vec_update_state", n=n, batch=batch,
@@ -384,6 +419,223 @@ def bench_greedy_and_dijkstra(ctx: _Context) -> tuple[Entry, Entry]:
   return greedy, dijkstra
 
 
+def render_timing_from_meta(meta: dict[str, Any], images: int
+                            ) -> dict[str, Any]:
+  """The render timing that `generate(obs="image")` records in its meta.
+
+  Args:
+    meta: the dataset's meta (render_s, render_setup_s, image_size,
+      mujoco_gl, as data_gen.navigation writes them).
+    images: frames rendered (the dataset's frame count).
+
+  Returns:
+    The dict `bench_render` takes.
+
+  Raises:
+    ValueError: meta holds no render timing (not a freshly generated image
+      dataset).
+  """
+  if "render_s" not in meta:
+    raise ValueError("the image dataset's meta has no render timing "
+                     "(render_s); pass render_timing to run_all")
+  return dict(images=int(images), render_s=float(meta["render_s"]),
+              setup_s=float(meta.get("render_setup_s", 0.0)),
+              image_size=int(meta.get("image_size", 0)),
+              mujoco_gl=str(meta.get("mujoco_gl", "")),
+              source="data_gen.navigation.generate meta")
+
+
+def bench_render(timing: dict[str, Any]) -> Entry:
+  """`render_image` from a render timing measured by the caller.
+
+  Args:
+    timing: images (frames rendered), render_s (seconds rendering them,
+      renderer set-up excluded); optional setup_s (opening the renderer),
+      wall_s (the whole timed call, physics included), image_size,
+      mujoco_gl and source.
+
+  Returns:
+    The entry, with images_per_s = images / render_s.
+  """
+  images, render_s = int(timing["images"]), float(timing["render_s"])
+  entry = dict(
+      name="render_image", n=images,
+      image_size=int(timing.get("image_size", 0)),
+      images_per_s=images / max(render_s, 1e-9), render_s=render_s,
+      setup_s=float(timing.get("setup_s", 0.0)),
+      mujoco_gl=str(timing.get("mujoco_gl", "")),
+      source=str(timing.get("source", "caller")),
+      note=("MuJoCo offscreen rendering of top-down grey frames on the host "
+            "(not on the JAX device): one pass over the dataset's "
+            "positions, renderer set-up (setup_s) excluded"),
+      device=jax.devices()[0].platform, repeats=1,
+      timing="one timed pass, measured by the caller")
+  if "wall_s" in timing:
+    entry["wall_s"] = float(timing["wall_s"])
+  return entry
+
+
+def _siamese(ctx: _Context) -> nets.SiameseMetric:
+  model = ctx.metric.net.bind(ctx.metric_params)
+  if not isinstance(model, nets.SiameseMetric):
+    raise ValueError("the image benchmark needs the siamese local metric "
+                     "(local_metric.arch='siamese')")
+  return model
+
+
+def bench_local_metric_train_image(ctx: _Context) -> Entry:
+  """Times the unrolled siamese chunk, then trains on (untimed)."""
+  s, ds, c = ctx.settings, ctx.dataset, ctx.config
+  metric, params = models.build_local_metric(c, ds.obs, s.seed)
+  ctx.metric, ctx.metric_params = metric, params
+  encoder = _siamese(ctx).encoder
+  optimizer = optax.adam(c.local_metric.learning_rate)
+  tables = pairs_lib.build_pair_tables(ds, np.unique(ds.traj_id),
+                                       c.local_metric.max_k)
+  data = lm.PairData.from_tables(ds.obs, tables)
+  state = lm.init_state(params, optimizer)
+  steps = s.image_lm_steps_per_call
+  chunk = lm.make_train_chunk(metric, optimizer, s.image_lm_batch, steps,
+                              s.seed, unroll=True)
+  first, steady, compile_s, state = time_chunks(chunk, state, (data,),
+                                                s.repeats)
+  done = (1 + max(s.repeats, 1)) * steps
+  for _ in range(max(s.image_lm_train_steps - done, 0) // steps):
+    state, _ = chunk(state, data)
+  ctx.metric_params = jax.block_until_ready(state.params)
+  image_flops = encoder.flops_per_image(ds.obs.shape[1])
+  per_step = 3 * 2 * image_flops * s.image_lm_batch
+  steps_per_s = steps / steady
+  return dict(
+      name="local_metric_train_step_image", batch=s.image_lm_batch,
+      steps_per_call=steps, unroll=True, steps_per_s=steps_per_s,
+      encoder_flops_per_image=image_flops, flops_per_step=per_step,
+      achieved_gflops=steps_per_s * per_step / 1e9,
+      flops_note=(
+          f"ConvEncoder.flops_per_image() = {image_flops} (convs and dense "
+          f"layers, 2 FLOPs per multiply-add) x 2 images per pair x batch "
+          f"{s.image_lm_batch} x 3 (forward + backward) = {per_step} per "
+          "step; space-to-depth, the L2 distance, pair sampling, the loss "
+          "and Adam not counted"),
+      **_timing_fields(first, steady, compile_s, s.repeats))
+
+
+def bench_image_search(ctx: _Context) -> Entry:
+  """Times the siamese all-pairs search over all n images; keeps the graph.
+
+  One call encodes every image, then scores all n^2 embedding distances and
+  keeps the top K per row (`neighbors.search_neighbors`).
+  """
+  s, ds = ctx.settings, ctx.dataset
+  forced = neighbors.trajectory_neighbors(ds.prev_index(), ds.next_index())
+
+  def search():
+    return neighbors.search_neighbors(
+        ctx.metric, ctx.metric_params, ds.obs, forced,
+        num_neighbors=s.num_neighbors, radius=s.radius)
+
+  first, steady, compile_s, out = time_calls(search, s.allpairs_repeats)
+  ctx.graph = graph_lib.from_neighbors(out["idx"], out["score"], out["valid"])
+  n = ds.num_frames
+  image_flops = _siamese(ctx).encoder.flops_per_image(ds.obs.shape[1])
+  pair_flops = ctx.metric.pair_flops(ctx.metric_params)
+  per_call = n * image_flops + n * n * pair_flops
+  summary = graph_lib.summary(ctx.graph, ds.traj_id)
+  return dict(
+      name="image_neighbor_search", n=n, num_neighbors=s.num_neighbors,
+      radius=s.radius, seconds=steady, pairs_per_s=n * n / steady,
+      encoder_flops_per_image=image_flops, pair_flops=pair_flops,
+      flops_per_call=per_call, achieved_gflops=per_call / steady / 1e9,
+      flops_note=(
+          f"encoder FLOPs for the n = {n} images (ConvEncoder."
+          f"flops_per_image() = {image_flops} each) + metric.pair_flops = "
+          f"3 x latent = {pair_flops} per embedding distance x n^2 pairs; "
+          "encode_all pads the images to whole chunks and the keys to whole "
+          "blocks, and that padding's work, the top-k and the host copies "
+          "are not counted but are inside the timed call"),
+      graph_edges=summary["edges"], graph_mean_degree=summary["mean_degree"],
+      **_timing_fields(first, steady, compile_s, s.allpairs_repeats))
+
+
+def bench_plan2vec_image(ctx: _Context) -> Entry:
+  """Times the Plan2Vec chunk on the image graph, Phi over conv features."""
+  s, ds, c = ctx.settings, ctx.dataset, ctx.config
+  inputs = models.phi_inputs(c, ctx.metric, ctx.metric_params, ds.obs)
+  net, params = models.build_embedding(c, inputs, s.seed)
+  optimizer = optax.adam(1e-3)
+  # refresh_every=1 (the config's default) is what the FLOP count assumes.
+  chunk = p2v.make_train_chunk(
+      net, optimizer, uniform_batch=s.p2v_uniform_batch,
+      rollout_agents=s.p2v_rollout_agents,
+      rollout_horizon=s.p2v_rollout_horizon, epsilon=c.plan2vec.epsilon,
+      her_fraction=c.plan2vec.her_fraction,
+      target_tau=c.plan2vec.target_tau, steps_per_call=s.p2v_steps_per_call,
+      refresh_every=1, seed=s.seed, huber_delta=c.plan2vec.huber_delta)
+  state = p2v.init_state(params, optimizer)
+  first, steady, compile_s, state = time_chunks(
+      chunk, state, (jnp.asarray(inputs), ctx.graph), s.repeats)
+  n, k = ctx.graph.idx.shape
+  forward = embedding_forward_flops(net, state.params)
+  latent = int(c.plan2vec.latent)
+  batch, distances, per_call = _plan2vec_call_flops(s, forward, latent, n, k)
+  calls_per_s = 1.0 / steady
+  return dict(
+      name="plan2vec_update_image", n=n, batch=batch,
+      steps_per_call=s.p2v_steps_per_call,
+      steps_per_s=s.p2v_steps_per_call * calls_per_s,
+      input_features=int(inputs.shape[1]), latent=latent,
+      flops_per_call=per_call, achieved_gflops=calls_per_s * per_call / 1e9,
+      flops_note=(
+          "no convolution runs in this update: the conv encoder is the "
+          "frozen local-metric trunk, its features of the n images are "
+          f"computed once ({inputs.shape[1]} per image) and Phi is the MLP "
+          f"head {tuple(c.plan2vec.hidden)} -> {latent} over them. "
+          f"Approximate: Phi forward = {forward} matmul FLOPs per node "
+          f"(2*in*out per Linear); per step one target forward over all "
+          f"{n} nodes, plus forward + backward ~ 3 x forward on x and g "
+          f"for {batch} pairs, plus 3 * latent FLOPs for each of the "
+          f"{distances} neighbour distances; gathers, Adam and the target "
+          "update not counted"),
+      **_timing_fields(first, steady, compile_s, s.repeats))
+
+
+def _image_render_timing(image_dataset: Any, image_config: Any,
+                         render_timing: dict[str, Any] | None
+                         ) -> dict[str, Any]:
+  """Checks the image inputs of `run_all`; returns the render timing."""
+  if not image_dataset.is_image:
+    raise ValueError("image_dataset must hold uint8 image frames")
+  if image_config is None:
+    raise ValueError("image_dataset needs image_config (a navigation image "
+                     "config: its local_metric and plan2vec sections)")
+  if image_config.local_metric.arch != "siamese":
+    raise ValueError("the image benchmark needs local_metric.arch="
+                     f"'siamese', got {image_config.local_metric.arch!r}")
+  if render_timing is None:
+    render_timing = render_timing_from_meta(image_dataset.meta,
+                                            image_dataset.num_frames)
+  return render_timing
+
+
+def image_entries(settings: Settings, image_dataset: Any, image_config: Any,
+                  render_timing: dict[str, Any]) -> Iterator[Entry]:
+  """Yields the IMAGE_NAMES entries in order, each as soon as it is done.
+
+  Args:
+    settings: what to run (n is the dataset's).
+    image_dataset: TrajectoryDataset of uint8 [N, S, S] frames.
+    image_config: a navigation image config (experiments/configs/nav.py,
+      `<layout>_image`): its local_metric (siamese) and plan2vec sections
+      pick the networks, as models.* do for a pipeline run.
+    render_timing: the dict `bench_render` takes.
+  """
+  ctx = _Context(settings, dataset=image_dataset, config=image_config)
+  yield bench_render(render_timing)
+  yield bench_local_metric_train_image(ctx)
+  yield bench_image_search(ctx)
+  yield bench_plan2vec_image(ctx)
+
+
 def _plain(value: Any) -> Any:
   """Numpy scalars -> Python numbers, so entries are JSON-serialisable."""
   if isinstance(value, (np.integer, np.bool_)):
@@ -408,8 +660,9 @@ def bench_pipeline(run_pipeline: Callable[[], dict[str, Any]]) -> Entry:
 
 def run_all(settings: Settings, dataset: Any,
             log: Callable[[str], None] | None = None,
-            run_pipeline: Callable[[], dict[str, Any]] | None = None
-            ) -> list[Entry]:
+            run_pipeline: Callable[[], dict[str, Any]] | None = None,
+            image_dataset: Any = None, image_config: Any = None,
+            render_timing: dict[str, Any] | None = None) -> list[Entry]:
   """Runs every benchmark; returns the entries in pipeline order.
 
   Args:
@@ -419,10 +672,24 @@ def run_all(settings: Settings, dataset: Any,
     log: optional progress callback, given one line per finished entry.
     run_pipeline: optional callable running a whole pipeline and returning
       its results.json dict; adds a `pipeline_state` entry.
+    image_dataset: optional TrajectoryDataset of uint8 image frames; adds
+      the IMAGE_NAMES entries.
+    image_config: the navigation image config whose networks those entries
+      time (required with image_dataset).
+    render_timing: the rendering timing for `render_image` (see
+      `bench_render`); None reads it from image_dataset.meta, which
+      `generate(obs="image")` fills.
 
   Returns:
-    One dict per entry of REQUIRED_NAMES (plus `pipeline_state`).
+    One dict per entry of REQUIRED_NAMES (then IMAGE_NAMES with
+    image_dataset, then `pipeline_state` with run_pipeline).
+
+  Raises:
+    ValueError: bad image inputs (checked before anything runs).
   """
+  if image_dataset is not None:
+    render_timing = _image_render_timing(image_dataset, image_config,
+                                         render_timing)
   ctx = _Context(settings, dataset=dataset)
   entries = []
 
@@ -443,12 +710,20 @@ def run_all(settings: Settings, dataset: Any,
   greedy, dijkstra = bench_greedy_and_dijkstra(ctx)
   record(greedy)
   record(dijkstra)
+  if image_dataset is not None:
+    for entry in image_entries(settings, image_dataset, image_config,
+                               render_timing):
+      if "achieved_gflops" in entry:
+        entry["fraction_of_matmul"] = (entry["achieved_gflops"]
+                                       / entries[0]["achieved_gflops"])
+      record(entry)
   if run_pipeline is not None:
     record(bench_pipeline(run_pipeline))
   return entries
 
 
-_HEADLINE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s")
+_HEADLINE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s",
+             "images_per_s")
 
 
 def format_table(entries: list[Entry]) -> str:

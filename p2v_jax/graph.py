@@ -27,9 +27,14 @@ class Graph:
 
 
 def from_neighbors(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
-                   min_cost: float = 0.05) -> Graph:
-  """Graph from `neighbors.search_neighbors` output (host arrays)."""
-  cost = np.where(valid, np.maximum(score, min_cost), np.inf)
+                   min_cost: float = 0.05, cost_offset: float = 0.0) -> Graph:
+  """Graph from `neighbors.search_neighbors` output (host arrays).
+
+  Edge cost = max(score, min_cost) + cost_offset: a positive offset charges
+  every hop, so value iteration prefers fewer, longer hops where the
+  metric's scores are not additive along a path.
+  """
+  cost = np.where(valid, np.maximum(score, min_cost) + cost_offset, np.inf)
   return Graph(idx=jnp.asarray(idx, jnp.int32),
                cost=jnp.asarray(cost, jnp.float32),
                mask=jnp.asarray(valid, bool))

@@ -27,6 +27,7 @@ def encode_all(metric: LocalMetric, params, obs: np.ndarray,
   """Features of every node, in fixed-size padded chunks; leaves [N, ...]."""
   fn = _jitted_encode(metric)
   n = len(obs)
+  chunk_size = min(chunk_size, n)  # small sets: no padding to a full chunk
   parts = []
   for lo in range(0, n, chunk_size):
     block = obs[lo:lo + chunk_size]

@@ -166,7 +166,8 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
       idx, score, valid = graph_lib.symmetrize(idx, score, valid,
                                                c.num_neighbors)
     atomic_savez(path, idx=idx, score=score, valid=valid)
-  return graph_lib.from_neighbors(idx, score, valid, c.min_cost), seconds
+  return graph_lib.from_neighbors(idx, score, valid, c.min_cost,
+                                  c.cost_offset), seconds
 
 
 def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,

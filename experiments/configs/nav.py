@@ -60,6 +60,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.graph.min_score = -1e9  # e.g. 0.8 with radius 1.2: the band N(1, 0.2)
   c.graph.num_neighbors = 128
   c.graph.min_cost = 0.05
+  c.graph.cost_offset = 0.0  # added to every edge's cost (a per-hop charge)
   c.graph.min_neighbors = 8  # top up rows with fewer edges than this ...
   c.graph.fallback_radius = 1.5  # ... from candidates scoring at most this
   c.graph.symmetrize = True  # add j->i for every i->j (motion is reversible)
