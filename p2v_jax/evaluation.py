@@ -117,7 +117,7 @@ def heldout_goal_cost(cand, goal_ids, aux):
 
 def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
                      lm_params, net, params, graph: graph_lib.Graph,
-                     ds: TrajectoryDataset) -> float:
+                     ds: TrajectoryDataset, inputs: np.ndarray) -> float:
   """`clean-v1-heldout`: start and goal frames never seen in training.
 
   The agent places the start frame on the graph at the node its local
@@ -131,7 +131,6 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   start_frames = heldout.obs[pairs[:, 0]]
   start_nodes, _ = nbr_lib.nearest_nodes(metric, lm_params, start_frames,
                                          ds.obs)
-  inputs = models.phi_inputs(config, metric, lm_params, ds.obs)
   node_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(inputs))
   goal_inputs = models.phi_inputs(config, metric, lm_params,
                                   heldout.obs[pairs[:, 1]])

@@ -263,7 +263,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
     results["heldout_success_rate"] = timed(
         "eval_heldout", lambda: evaluation.evaluate_heldout(
             config, load_heldout(config, workdir, make_heldout), metric,
-            lm_params, net, params, graph, ds))
+            lm_params, net, params, graph, ds, inputs))
   results.update(graph=graph_stats, local_metric=accuracy,
                  timings_s=dict(timings, total=round(sum(timings.values()),
                                                       3)))
