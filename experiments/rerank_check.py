@@ -1,7 +1,7 @@
 r"""Candidate recall of the stacked image metric against exact all-pairs.
 
   python -m experiments.rerank_check --workdir=workdirs/rerank \
-      [--n_rollouts=1000 --rows=200 --num_candidates=32 --layout=c_maze]
+      [--n_rollouts=1000 --rows=200 --num_candidates=64 --num_neighbors=32]
 
 Generates c_maze images, trains the channel-stacked local metric, builds
 the graph from pixel-space candidates reranked by it, and scores `rows`
@@ -22,9 +22,12 @@ from p2v_jax import rerank_check
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
 _N_ROLLOUTS = flags.DEFINE_integer("n_rollouts", 1000, "Rollouts of 10.")
 _ROWS = flags.DEFINE_integer("rows", 200, "Query rows checked exactly.")
-_CANDIDATES = flags.DEFINE_integer("num_candidates", 32, "Candidates/node.")
+_CANDIDATES = flags.DEFINE_integer("num_candidates", 64, "Candidates/node.")
 _LAYOUT = flags.DEFINE_string("layout", "c_maze", "Layout.")
 _STEPS = flags.DEFINE_integer("steps", 2000, "Stacked-metric train steps.")
+_K = flags.DEFINE_integer("num_neighbors", 32,
+                          "K kept per node, in both the candidate graph and "
+                          "the exact rows it is checked against.")
 flags.mark_flags_as_required(["workdir"])
 
 
@@ -35,6 +38,7 @@ def main(argv):
   config.local_metric.arch = "stacked"
   config.local_metric.steps = _STEPS.value
   config.data.n_rollouts = _N_ROLLOUTS.value
+  config.graph.num_neighbors = _K.value
   out = rerank_check.run(config, make_dataset(config), _WORKDIR.value,
                          _ROWS.value, _CANDIDATES.value)
   path = os.path.join(_WORKDIR.value, "recall.json")
