@@ -102,11 +102,6 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.local_metric.steps = 2000
     c.local_metric.steps_per_call = 10  # unrolled (see local_metric.py)
     c.plan2vec.fourier_octaves = 0
-    # The siamese scores rise more slowly with distance than the state
-    # metric's; at radius 1.0 the image graph's edges were irregular enough
-    # that BFS beat any greedy walk by 9-12 % in hops (even greedy on true
-    # distance: path_ratio 1.09). 1.3 (with the K = 128 cap) measured 1.08.
-    c.graph.radius = 1.3
 
   if smoke:
     c.data.n_rollouts = 100
