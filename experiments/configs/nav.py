@@ -102,6 +102,10 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.local_metric.steps = 2000
     c.local_metric.steps_per_call = 10  # unrolled (see local_metric.py)
     c.plan2vec.fourier_octaves = 0
+    # Let every edge with f <= radius in: with K = 128 the siamese graph
+    # was capped on ~46 % of nodes and BFS beat any greedy walk by 9-12 %
+    # in hops (even greedy on true distance); K = 256 measured 1.077.
+    c.graph.num_neighbors = 256
 
   if smoke:
     c.data.n_rollouts = 100
