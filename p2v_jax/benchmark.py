@@ -262,11 +262,11 @@ def bench_local_metric_train(ctx: _Context) -> Entry:
       **_timing_fields(first, steady, compile_s, s.repeats))
 
 
-def bench_allpairs(ctx: _Context) -> Entry:
-  """Times `neighbors.search_neighbors` over all n points and keeps the graph.
+def _timed_search(ctx: _Context) -> tuple[float, float, float]:
+  """Times `search_neighbors` on ctx's data and metric; keeps the graph.
 
-  The first full call compiles and runs; the following full call(s), with the
-  same shapes, are the steady state.
+  Returns:
+    (first call s, steady call s, compile s).
   """
   s, ds = ctx.settings, ctx.dataset
   forced = neighbors.trajectory_neighbors(ds.prev_index(), ds.next_index())
@@ -278,6 +278,17 @@ def bench_allpairs(ctx: _Context) -> Entry:
 
   first, steady, compile_s, out = time_calls(search, s.allpairs_repeats)
   ctx.graph = graph_lib.from_neighbors(out["idx"], out["score"], out["valid"])
+  return first, steady, compile_s
+
+
+def bench_allpairs(ctx: _Context) -> Entry:
+  """Times `neighbors.search_neighbors` over all n points and keeps the graph.
+
+  The first full call compiles and runs; the following full call(s), with the
+  same shapes, are the steady state.
+  """
+  s, ds = ctx.settings, ctx.dataset
+  first, steady, compile_s = _timed_search(ctx)
   n = ds.num_frames
   pair_flops = ctx.metric.pair_flops(ctx.metric_params)
   pairs_per_s = n * n / steady
@@ -527,15 +538,7 @@ def bench_image_search(ctx: _Context) -> Entry:
   keeps the top K per row (`neighbors.search_neighbors`).
   """
   s, ds = ctx.settings, ctx.dataset
-  forced = neighbors.trajectory_neighbors(ds.prev_index(), ds.next_index())
-
-  def search():
-    return neighbors.search_neighbors(
-        ctx.metric, ctx.metric_params, ds.obs, forced,
-        num_neighbors=s.num_neighbors, radius=s.radius)
-
-  first, steady, compile_s, out = time_calls(search, s.allpairs_repeats)
-  ctx.graph = graph_lib.from_neighbors(out["idx"], out["score"], out["valid"])
+  first, steady, compile_s = _timed_search(ctx)
   n = ds.num_frames
   image_flops = _siamese(ctx).encoder.flops_per_image(ds.obs.shape[1])
   pair_flops = ctx.metric.pair_flops(ctx.metric_params)
