@@ -28,6 +28,10 @@ _STEPS = flags.DEFINE_integer("steps", 2000, "Stacked-metric train steps.")
 _K = flags.DEFINE_integer("num_neighbors", 32,
                           "K kept per node, in both the candidate graph and "
                           "the exact rows it is checked against.")
+_POOL = flags.DEFINE_integer("pool", 1, "Mean-pool frames by this factor "
+                             "before the pixel-space candidate search.")
+_ONCE = flags.DEFINE_bool("once_per_pair", False, "Score a pair proposed "
+                          "from both ends once.")
 flags.mark_flags_as_required(["workdir"])
 
 
@@ -40,7 +44,8 @@ def main(argv):
   config.data.n_rollouts = _N_ROLLOUTS.value
   config.graph.num_neighbors = _K.value
   out = rerank_check.run(config, make_dataset(config), _WORKDIR.value,
-                         _ROWS.value, _CANDIDATES.value)
+                         _ROWS.value, _CANDIDATES.value, pool=_POOL.value,
+                         once_per_pair=_ONCE.value)
   path = os.path.join(_WORKDIR.value, "recall.json")
   with open(path + ".tmp", "w") as f:
     json.dump(out, f, indent=2)

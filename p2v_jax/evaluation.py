@@ -14,7 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from p2v_jax import eval_metrics
 from p2v_jax import graph as graph_lib
+from p2v_jax import graph_search
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
@@ -73,12 +75,21 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                              c.success_radius), paths
 
   main, paths = run(planning.embedding_cost, jnp.asarray(embedding))
-  baselines = {}
+  main.update(beyond_success(config, ds, graph, embedding, pairs, paths,
+                             optimal))
+  extra = {}
+  baselines, by_length = {}, {}
+
+  def record(name, walked):
+    ok, _ = planning.score_walks(walked, pairs[:, 1], ds.pos,
+                                 c.success_radius)
+    baselines[name] = float(ok.mean())
+    by_length[name] = eval_metrics.success_by_plan_length(ok, optimal)
+
   for name in c.baselines:
     if name == "sptm_1step":
       features = nbr_lib.encode_all(metric, lm_params, ds.obs)
-      baselines[name] = run(LocalMetricGoalCost(metric),
-                            (lm_params, *features))[0]["success_rate"]
+      record(name, run(LocalMetricGoalCost(metric), (lm_params, *features))[1])
     elif name == "random":
       # every learned part untrained: for images, the conv encoder too
       rmetric, rlm_params = models.build_local_metric(config, ds.obs,
@@ -87,26 +98,70 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       rnet, rparams = models.build_embedding(config, rinputs,
                                              config.seed + 1000)
       remb = p2v_lib.embed_nodes(rnet, rparams, jnp.asarray(rinputs))
-      baselines[name] = run(planning.embedding_cost, remb)[0]["success_rate"]
+      record(name, run(planning.embedding_cost, remb)[1])
     elif name == "oracle":
-      baselines[name] = run(position_cost,
-                            jnp.asarray(ds.pos))[0]["success_rate"]
-    elif name == "dijkstra":
-      baselines[name] = float(np.mean(optimal <= c.horizon))
+      record(name, run(position_cost, jnp.asarray(ds.pos))[1])
+    elif name in ("dijkstra", "sptm_full"):
+      reached = optimal <= c.horizon
+      baselines[name] = float(np.mean(reached))
+      by_length[name] = eval_metrics.success_by_plan_length(reached, optimal)
+    elif name == "vae":
+      vae_emb, vae_info = vae_embedding(config, ds, workdir)
+      record(name, run(planning.embedding_cost, jnp.asarray(vae_emb))[1])
+      extra["vae"] = vae_info
     else:
       raise ValueError(f"unknown baseline {name!r}")
   atomic_save_npy(os.path.join(workdir, "eval_paths.npy"), paths[:20])
   return {
       "domain": config.layout, "obs": config.obs, "method": "plan2vec",
       "protocol": "clean-v1", "seed": config.seed, **main,
-      "baselines": baselines,
+      "baselines": baselines, "baselines_by_plan_length": by_length,
+      **extra,
       "baseline_notes": {
+          "vae": "greedy on L2 in a VAE's latent space (encoder mean), "
+                 "trained on the same observations",
           "oracle": "greedy on true distance: uses ground truth, context only",
           "dijkstra": "full search (fewest hops) on the same learned graph, "
                       "success within the horizon",
           "sptm_1step": "greedy on the local metric score f(n, g)",
+          "sptm_full": "Dijkstra on the same learned graph (full search; its "
+                       "cost is expanded_per_query.sptm_full)",
           "random": "Phi with untrained weights, same architecture"},
   }
+
+
+def beyond_success(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
+                   embedding: np.ndarray, pairs: np.ndarray,
+                   paths: np.ndarray, optimal: np.ndarray) -> dict[str, Any]:
+  """SPL, success against plan length, the rank correlation of
+  ||Phi(x) - Phi(g)|| with the true shortest-path length, and the planning
+  cost of greedy vs full search (SPTM full = Dijkstra) on a few test pairs."""
+  c = config.eval
+  success, hops = planning.score_walks(paths, pairs[:, 1], ds.pos,
+                                       c.success_radius)
+  out = {"spl": eval_metrics.spl(success, hops, optimal),
+         "success_by_plan_length": eval_metrics.success_by_plan_length(
+             success, optimal)}
+  if c.true_path_radius > 0:
+    sources = pairs[:c.rank_sources, 0]
+    true = eval_metrics.true_path_lengths(ds.pos, sources,
+                                          c.true_path_radius)
+    learned = np.linalg.norm(embedding[sources][:, None] - embedding[None],
+                             axis=-1)
+    out["rank_correlation"] = eval_metrics.rank_correlation(learned, true)
+  csr = graph_search.Csr.from_graph(graph)
+  cost = {"plan2vec_greedy": [], "astar_phi": [], "sptm_full": []}
+  for start, goal in pairs[:c.cost_queries]:
+    h = np.linalg.norm(embedding - embedding[goal], axis=1)
+    region = np.linalg.norm(ds.pos - ds.pos[goal], axis=1) < c.success_radius
+    for name, res in (
+        ("plan2vec_greedy", graph_search.greedy_descent(
+            csr, start, region, h, c.horizon)),
+        ("astar_phi", graph_search.astar(csr, start, region, h)),
+        ("sptm_full", graph_search.astar(csr, start, region))):
+      cost[name].append(res.expanded)
+  out["expanded_per_query"] = {k: float(np.mean(v)) for k, v in cost.items()}
+  return out
 
 
 def heldout_goal_cost(cand, goal_ids, aux):

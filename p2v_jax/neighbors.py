@@ -242,10 +242,29 @@ def _pixel_knn_chunk(num_candidates: int):
   return jax.jit(chunk)
 
 
+def pool_images(obs: np.ndarray, pool: int) -> np.ndarray:
+  """Mean over `pool` x `pool` pixel blocks: [N, H, W(, C)] ->
+  float32 [N, H/pool, W/pool(, C)] (pool 1: a float copy)."""
+  x = np.asarray(obs, np.float32)
+  if pool == 1:
+    return x
+  n, h, w = x.shape[:3]
+  if h % pool or w % pool:
+    raise ValueError(f"pool {pool} does not divide the image size {h}x{w}")
+  x = x.reshape(n, h // pool, pool, w // pool, pool, *x.shape[3:])
+  return x.mean(axis=(2, 4))
+
+
 def pixel_candidates(obs: np.ndarray, num_candidates: int,
-                     chunk_size: int = 512) -> np.ndarray:
+                     chunk_size: int = 512, pool: int = 1) -> np.ndarray:
   """The `num_candidates` nearest frames in pixel space (L2), self
-  excluded, by chunked matrix products: int32 [N, M]."""
+  excluded, by chunked matrix products: int32 [N, M].
+
+  Images are compared after `pool` x `pool` mean pooling (pool 4: 16x16
+  for 64x64 frames, 16x fewer flops); states (ndim 2) as they are.
+  """
+  if obs.ndim > 2:
+    obs = pool_images(obs, pool)
   flat = jnp.asarray(obs.reshape(len(obs), -1), jnp.float32) / 255.0
   key_sq = jnp.sum(flat**2, 1)
   fn = _pixel_knn_chunk(num_candidates)
@@ -260,18 +279,30 @@ def pixel_candidates(obs: np.ndarray, num_candidates: int,
 
 
 def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
-                     cand: np.ndarray, batch_size: int = 2048) -> np.ndarray:
+                     cand: np.ndarray, batch_size: int = 2048,
+                     once_per_pair: bool = False) -> np.ndarray:
   """Local-metric scores of each row against its candidates: [N, M].
 
   Pairs go through `metric.scores` in fixed-size batches on the host (no
   `lax.map`: XLA-CPU convolutions inside loops are slow, see
-  local_metric.make_train_chunk).
+  local_metric.make_train_chunk). With `once_per_pair`, a pair proposed
+  from both ends (i in j's candidates and j in i's) is scored once, as
+  f(min, max), and that score used for both: the graph is symmetrised
+  afterwards anyway.
   """
   from p2v_jax.local_metric import score_pairs  # local: avoid a cycle
   n, m = cand.shape
   first = np.repeat(np.arange(n, dtype=np.int32), m)
-  return score_pairs(metric, params, obs, first, cand.reshape(-1),
-                     batch_size).reshape(n, m)
+  second = cand.reshape(-1).astype(np.int32)
+  if not once_per_pair:
+    return score_pairs(metric, params, obs, first, second,
+                       batch_size).reshape(n, m)
+  lo, hi = np.minimum(first, second), np.maximum(first, second)
+  keys = lo.astype(np.int64) * n + hi
+  unique, inverse = np.unique(keys, return_inverse=True)
+  scores = score_pairs(metric, params, obs, (unique // n).astype(np.int32),
+                       (unique % n).astype(np.int32), batch_size)
+  return np.asarray(scores)[inverse].reshape(n, m)
 
 
 def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,

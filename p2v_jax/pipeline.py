@@ -95,7 +95,7 @@ def load_heldout(config, workdir: str,
 
 def without_ground_truth(ds: TrajectoryDataset) -> TrajectoryDataset:
   """The view of a dataset that training is allowed to see."""
-  return dataclasses.replace(ds, pos=None)
+  return dataclasses.replace(ds, pos=None, segments=None)
 
 
 def learning_rate(peak: float, schedule: str, steps: int):
@@ -272,3 +272,38 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
   if config.figures:
     evaluation.write_figures(config, ds, graph, metric, lm_params, workdir)
   return results
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainedRun:
+  """What a finished run left in its workdir, restored (see load_trained)."""
+
+  dataset: TrajectoryDataset
+  metric: lm_lib.LocalMetric
+  lm_params: Any
+  graph: graph_lib.Graph
+  net: Any
+  params: Any
+  inputs: np.ndarray  # [N, F] what Phi reads for every node
+
+
+def load_trained(config: ml_collections.ConfigDict,
+                 workdir: str) -> TrainedRun:
+  """Restores the local metric, graph and Phi of a finished run.
+
+  The workdir must hold a finished run of this config (results.json
+  present); nothing is retrained: each stage restores its last checkpoint.
+  """
+  if not os.path.exists(os.path.join(workdir, "results.json")):
+    raise ValueError(f"{workdir}: no finished run (results.json missing)")
+  write_config(config, workdir, check_only=True)
+  writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"),
+                        enabled=False)
+  ds = load_dataset(config, workdir, None)
+  train_ds = without_ground_truth(ds)
+  metric, lm_params, _ = train_local_metric(config, train_ds, workdir,
+                                            writer)
+  graph, _ = build_graph(config, metric, lm_params, train_ds, workdir)
+  inputs = models.phi_inputs(config, metric, lm_params, train_ds.obs)
+  net, params = train_plan2vec(config, inputs, graph, workdir, writer)
+  return TrainedRun(ds, metric, lm_params, graph, net, params, inputs)

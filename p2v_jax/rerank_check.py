@@ -22,7 +22,8 @@ from p2v_jax.metrics import MetricWriter
 
 
 def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
-        num_candidates: int, seed: int = 0) -> dict:
+        num_candidates: int, seed: int = 0, pool: int = 1,
+        once_per_pair: bool = False) -> dict:
   """Trains the stacked metric (resumable in workdir), then measures."""
   from p2v_jax import pipeline  # local: pipeline imports this package
   os.makedirs(workdir, exist_ok=True)
@@ -36,10 +37,11 @@ def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
   c = config.graph
 
   start = time.perf_counter()
-  cand = nbr_lib.pixel_candidates(ds.obs, num_candidates)
+  cand = nbr_lib.pixel_candidates(ds.obs, num_candidates, pool=pool)
   candidate_s = time.perf_counter() - start
   start = time.perf_counter()
-  scores = nbr_lib.score_candidates(metric, params, ds.obs, cand)
+  scores = nbr_lib.score_candidates(metric, params, ds.obs, cand,
+                                    once_per_pair=once_per_pair)
   found = nbr_lib.rerank(cand, scores, forced, num_neighbors=c.num_neighbors,
                          radius=c.radius)
   rerank_s = time.perf_counter() - start
@@ -59,8 +61,20 @@ def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
   recall = nbr_lib.edge_recall(found["idx"][sample], found["valid"][sample],
                                exact["idx"], exact["valid"])
   return {"nodes": n, "num_candidates": num_candidates, "rows": rows,
+          "pool": pool, "once_per_pair": once_per_pair,
+          "scored_pairs": _unordered_pairs(cand) if once_per_pair
+                          else cand.size,
           "recall": recall, "local_metric": accuracy,
           "train_s": train_s, "candidate_s": candidate_s,
           "rerank_s": rerank_s, "search_s": candidate_s + rerank_s,
           "exact_rows_s": exact_s,
           "mean_degree": float(found["valid"].sum(1).mean())}
+
+
+def _unordered_pairs(cand: np.ndarray) -> int:
+  """How many distinct {i, j} the candidate lists [N, M] propose."""
+  n, m = cand.shape
+  first = np.repeat(np.arange(n, dtype=np.int64), m)
+  second = cand.reshape(-1).astype(np.int64)
+  return int(len(np.unique(np.minimum(first, second) * n
+                           + np.maximum(first, second))))

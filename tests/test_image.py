@@ -60,6 +60,29 @@ def test_pixel_candidates_against_brute_force():
     assert set(cand[i]) == set(expected[i])
 
 
+def test_pooled_pixel_candidates_and_once_per_pair_scores():
+  x = random_images(40, seed=5)
+  pooled = neighbors.pool_images(x, 4)
+  assert pooled.shape == (40, 16, 16)
+  assert pooled[0, 0, 0] == pytest.approx(x[0, :4, :4].mean())
+  cand = neighbors.pixel_candidates(x, 4, chunk_size=16, pool=4)
+  flat = pooled.reshape(40, -1).astype(np.float64)
+  d = ((flat[:, None] - flat[None]) ** 2).sum(-1)
+  np.fill_diagonal(d, np.inf)
+  for i in range(40):
+    assert set(cand[i]) == set(np.argsort(d[i])[:4])
+  net, params = nets.init_network(
+      lambda r: nets.StackedConvMetric(block=8, channels=(8, 16), rngs=r), 0)
+  metric = lm_lib.LocalMetric(net)
+  once = neighbors.score_candidates(metric, params, x, cand,
+                                    once_per_pair=True)
+  for i in range(40):
+    for k, j in enumerate(cand[i]):
+      lo, hi = min(i, j), max(i, j)
+      direct = float(metric.scores(params, x[lo:lo + 1], x[hi:hi + 1])[0])
+      assert once[i, k] == pytest.approx(direct, rel=1e-4, abs=1e-5)
+
+
 def test_rerank_keeps_forced_and_best_under_radius():
   cand = np.array([[1, 2, 3], [0, 2, 3]], np.int32)
   scores = np.array([[0.9, 0.2, 1.7], [0.5, 1.2, 0.1]], np.float32)

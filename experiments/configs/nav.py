@@ -92,7 +92,10 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.eval.horizon = 50
   c.eval.success_radius = 0.04
   c.eval.seed = 2024
-  c.eval.baselines = ("sptm_1step", "random", "oracle", "dijkstra")
+  c.eval.baselines = ("sptm_1step", "sptm_full", "random", "oracle")
+  c.eval.true_path_radius = 0.045  # GT radius graph for rank correlation
+  c.eval.rank_sources = 50
+  c.eval.cost_queries = 20  # test pairs searched with counted Dijkstra / A*
   c.eval.heldout = image  # clean-v1-heldout on fresh rollouts
   c.eval.heldout_rollouts = 100
   c.eval.heldout_seed = 777
@@ -106,6 +109,12 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     # was capped on ~46 % of nodes and BFS beat any greedy walk by 9-12 %
     # in hops (even greedy on true distance); K = 256 measured 1.077.
     c.graph.num_neighbors = 256
+    # One unit per hop (every edge has f <= radius = 1): clean-v1 counts
+    # hops, and on the image graphs the score-as-cost Phi tracked straight
+    # -line distance, which greedy follows 10-12 % longer than BFS.
+    c.graph.min_cost = 1.0
+    c.plan2vec.steps = 6000
+    c.plan2vec.checkpoint_every = 1000
 
   if smoke:
     c.data.n_rollouts = 100
@@ -114,4 +123,6 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.graph.num_neighbors = 64
     c.plan2vec.checkpoint_every = 1000
     c.eval.episodes = 200
+    if image:
+      c.plan2vec.steps = 2000
   return c

@@ -5,6 +5,8 @@ A dataset is a set of observation sequences. Arrays (N = total frames):
   traj_id  int32 [N]  which trajectory each frame belongs to
   t        int32 [N]  step index within its trajectory
   pos      float32 [N, 2] (optional) ground truth, for evaluation and figures only
+  segments float32 [N, S, 2] (optional) ground truth shape of a deformable
+           object (rope segment positions), for evaluation and figures only
   meta     JSON string (source, layout, seed, step size, ...)
 
 Frames of one trajectory are stored contiguously in increasing `t`, so the
@@ -39,6 +41,7 @@ class TrajectoryDataset:
   traj_id: np.ndarray
   t: np.ndarray
   pos: np.ndarray | None = None
+  segments: np.ndarray | None = None
   meta: dict[str, Any] = dataclasses.field(default_factory=dict)
 
   def __post_init__(self):
@@ -73,7 +76,9 @@ class TrajectoryDataset:
     mask = np.isin(self.traj_id, keep)
     return TrajectoryDataset(
         obs=self.obs[mask], traj_id=self.traj_id[mask], t=self.t[mask],
-        pos=None if self.pos is None else self.pos[mask], meta=dict(self.meta))
+        pos=None if self.pos is None else self.pos[mask],
+        segments=None if self.segments is None else self.segments[mask],
+        meta=dict(self.meta))
 
   def save(self, path: str | os.PathLike) -> None:
     """Writes the `.npz` atomically (temporary name, then rename)."""
@@ -81,6 +86,8 @@ class TrajectoryDataset:
                   meta=np.asarray(json.dumps(self.meta)))
     if self.pos is not None:
       arrays["pos"] = self.pos
+    if self.segments is not None:
+      arrays["segments"] = self.segments
     atomic_savez(path, **arrays)
 
   @classmethod
@@ -116,7 +123,8 @@ class TrajectoryDataset:
         raise DataError(f"{path}: 'meta' is not a JSON string ({e})") from None
     obj = object.__new__(cls)
     for k, v in dict(obs=arrays["obs"], traj_id=arrays["traj_id"],
-                     t=arrays["t"], pos=arrays.get("pos"), meta=meta).items():
+                     t=arrays["t"], pos=arrays.get("pos"),
+                     segments=arrays.get("segments"), meta=meta).items():
       object.__setattr__(obj, k, v)
     validate(obj, source=path)
     return obj
@@ -162,6 +170,14 @@ def validate(ds: TrajectoryDataset, source: str) -> None:
       fail(f"'pos' must be float32 [{n}, 2], got {pos.dtype} {pos.shape}")
     if not np.all(np.isfinite(pos)):
       fail("'pos' contains NaN or inf")
+  seg = ds.segments
+  if seg is not None:
+    if (not isinstance(seg, np.ndarray) or seg.dtype != np.float32
+        or seg.ndim != 3 or seg.shape[0] != n or seg.shape[2] != 2):
+      fail(f"'segments' must be float32 [{n}, S, 2], got "
+           f"{getattr(seg, 'dtype', type(seg))} {getattr(seg, 'shape', '')}")
+    if not np.all(np.isfinite(seg)):
+      fail("'segments' contains NaN or inf")
   if n > 1:
     same = traj_id[1:] == traj_id[:-1]
     if np.any(same & (t[1:] != t[:-1] + 1)):

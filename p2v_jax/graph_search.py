@@ -1,0 +1,143 @@
+"""Single-query graph search that counts its work: Dijkstra and A*.
+
+Paper Fig. 6 (right) compares planning cost as *node expansions*: how many
+distinct nodes a planner pops from its frontier before it reaches the goal.
+scipy's Dijkstra gives wall time but no counts and no early exit at a target,
+so both searches are written out here over the graph's CSR arrays (numpy and
+heapq, host side). A* takes any per-node heuristic h(n) ~ cost-to-go(n, goal)
+-- for Plan2Vec, ||Phi(n) - Phi(g)|| -- which need not be admissible; the
+path it returns is then checked against Dijkstra's, not assumed optimal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+
+import numpy as np
+import scipy.sparse
+
+from p2v_jax import graph as graph_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class Csr:
+  """Out-edges of node i: `indices[indptr[i]:indptr[i+1]]` with `cost`."""
+
+  indptr: np.ndarray   # int64 [N + 1]
+  indices: np.ndarray  # int32 [E]
+  cost: np.ndarray     # float64 [E]
+
+  @property
+  def num_nodes(self) -> int:
+    return len(self.indptr) - 1
+
+  @classmethod
+  def from_graph(cls, graph: graph_lib.Graph) -> "Csr":
+    src, dst, cost = graph_lib.edge_list(graph)
+    n = graph.num_nodes
+    # duplicates (same src, dst) keep their cheapest cost
+    mat = scipy.sparse.coo_matrix((cost.astype(np.float64), (src, dst)),
+                                  shape=(n, n)).tocsr()
+    mat.sum_duplicates()
+    return cls(indptr=mat.indptr.astype(np.int64),
+               indices=mat.indices.astype(np.int32),
+               cost=mat.data.astype(np.float64))
+
+  def to_scipy(self) -> scipy.sparse.csr_matrix:
+    n = self.num_nodes
+    return scipy.sparse.csr_matrix((self.cost, self.indices, self.indptr),
+                                   shape=(n, n))
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchResult:
+  path: list[int]      # start ... goal, empty when unreachable
+  cost: float          # summed edge cost of `path` (inf when unreachable)
+  expanded: int        # distinct nodes popped from the frontier
+
+  @property
+  def hops(self) -> int:
+    return max(len(self.path) - 1, 0)
+
+
+def _goal_mask(n: int, goal: int | np.ndarray) -> np.ndarray:
+  if np.ndim(goal) == 0:
+    mask = np.zeros(n, bool)
+    mask[int(goal)] = True
+    return mask
+  mask = np.asarray(goal, bool)
+  if mask.shape != (n,):
+    raise ValueError(f"goal mask must have shape ({n},), got {mask.shape}")
+  return mask
+
+
+def astar(csr: Csr, start: int, goal: int | np.ndarray,
+          heuristic: np.ndarray | None = None) -> SearchResult:
+  """A* from `start` to `goal`; Dijkstra when `heuristic` is None.
+
+  Args:
+    goal: a node, or bool [N] marking every node that counts as arrival
+      (e.g. the evaluator's goal region); the search stops at the first
+      such node it pops.
+    heuristic: float [N] estimates of cost-to-go to `goal` (h(goal) should
+      be 0). Stops when the goal is popped, so with an admissible,
+      consistent heuristic the path is optimal.
+  """
+  n = csr.num_nodes
+  is_goal = _goal_mask(n, goal)
+  h = np.zeros(n) if heuristic is None else np.asarray(heuristic, np.float64)
+  if h.shape != (n,):
+    raise ValueError(f"heuristic must have shape ({n},), got {h.shape}")
+  dist = np.full(n, np.inf)
+  dist[start] = 0.0
+  parent = np.full(n, -1, np.int64)
+  closed = np.zeros(n, bool)
+  expanded = 0
+  frontier = [(h[start], 0.0, start)]
+  indptr, indices, cost = csr.indptr, csr.indices, csr.cost
+  while frontier:
+    _, g_cost, node = heapq.heappop(frontier)
+    if closed[node]:
+      continue
+    closed[node] = True
+    expanded += 1
+    if is_goal[node]:
+      path = [node]
+      while parent[path[-1]] >= 0:
+        path.append(int(parent[path[-1]]))
+      return SearchResult(path[::-1], g_cost, expanded)
+    lo, hi = indptr[node], indptr[node + 1]
+    nbrs = indices[lo:hi]
+    new = g_cost + cost[lo:hi]
+    better = (new < dist[nbrs]) & ~closed[nbrs]
+    nbrs, new = nbrs[better], new[better]
+    dist[nbrs] = new
+    parent[nbrs] = node
+    for f, g, m in zip((new + h[nbrs]).tolist(), new.tolist(), nbrs.tolist()):
+      heapq.heappush(frontier, (f, g, m))
+  return SearchResult([], float("inf"), expanded)
+
+
+def greedy_descent(csr: Csr, start: int, goal: int | np.ndarray,
+                   heuristic: np.ndarray, horizon: int) -> SearchResult:
+  """1-step greedy on `heuristic` (Plan2Vec's planner) as a counted search:
+  each step moves to the out-neighbour with the lowest h; `expanded` counts
+  the distinct nodes whose neighbours were looked at."""
+  is_goal = _goal_mask(csr.num_nodes, goal)
+  node, path, total = start, [start], 0.0
+  seen = set()
+  for _ in range(horizon):
+    if is_goal[node]:
+      break
+    seen.add(node)
+    lo, hi = csr.indptr[node], csr.indptr[node + 1]
+    if lo == hi:
+      break
+    k = lo + int(np.argmin(heuristic[csr.indices[lo:hi]]))
+    total += float(csr.cost[k])
+    node = int(csr.indices[k])
+    path.append(node)
+  if not is_goal[node]:
+    return SearchResult(path, float("inf"), len(seen))
+  return SearchResult(path, total, len(seen))

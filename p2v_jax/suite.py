@@ -1,0 +1,249 @@
+"""The Table 1 suite: every domain x observation x seed, the DQN sample-
+efficiency sweep and the planning-cost sweep, resumable, into one folder.
+
+  DIR/runs/<domain>_<obs>/seed<k>/      one pipeline run each (results.json)
+  DIR/runs/sample/open_room_state_n<R>/seed<k>/   Plan2Vec at R rollouts
+  DIR/runs/dqn/<name>.json              one DQN run each
+  DIR/table1.json, table1.md, sample_efficiency.json, planning_cost.json
+  DIR/figures/                          Fig. 4, Fig. 6 left / centre / right
+
+A finished piece (its results file exists) is read back, never recomputed,
+so a killed suite started again with the same command resumes. The data
+generator and the DQN trainer come in as callables: this package never
+imports mujoco.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from p2v_jax import pipeline
+from p2v_jax import planning_cost
+from p2v_jax import table1 as table_lib
+
+# dqn_fn(domain, n_rollouts, seed, workdir) -> {"success_rate", ...}
+DqnFn = Callable[[str, int, int, str], dict[str, Any]]
+
+
+@dataclasses.dataclass(frozen=True)
+class SuiteSpec:
+  domains: tuple[str, ...] = table_lib.DOMAINS
+  obs: tuple[str, ...] = ("state", "image")
+  seeds: tuple[int, ...] = (0, 1, 2)
+  smoke: bool = False
+  dqn: bool = True
+  sample_rollouts: tuple[int, ...] = (10, 30, 100, 300, 1000)
+  sample_seeds: tuple[int, ...] = (0, 1, 2)
+  cost_rollouts: tuple[int, ...] = (100, 1000, 10000)
+  cost_queries: int = 20
+  cost_candidates: int = 64
+  baselines: tuple[str, ...] = ("sptm_1step", "sptm_full", "vae", "random",
+                                "oracle")
+
+
+def _log(msg: str) -> None:
+  print(f"[table1] {msg}", file=sys.stderr, flush=True)
+
+
+def _read_json(path: str):
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
+class Suite:
+  """Runs the pieces of a SuiteSpec into `workdir` (see module docstring)."""
+
+  def __init__(self, spec: SuiteSpec, workdir: str, get_config,
+               make_dataset, make_heldout, dqn_fn: DqnFn | None):
+    self.spec, self.workdir = spec, workdir
+    self.get_config, self.make_dataset = get_config, make_dataset
+    self.make_heldout, self.dqn_fn = make_heldout, dqn_fn
+    self.start = time.perf_counter()
+
+  def config(self, domain: str, obs: str, seed: int, n_rollouts=None):
+    config = self.get_config(f"{domain}_{obs}" +
+                             (",smoke" if self.spec.smoke else ""))
+    config.seed, config.quiet, config.figures = seed, True, True
+    config.eval.baselines = tuple(self.spec.baselines)
+    if n_rollouts is not None:
+      config.data.n_rollouts = n_rollouts
+    return config
+
+  def pipeline_run(self, config, workdir: str, label: str) -> dict[str, Any]:
+    done = _read_json(os.path.join(workdir, "results.json"))
+    if done is not None:
+      _log(f"{label}: done before (success {done['success_rate']:.3f})")
+      return done
+    t0 = time.perf_counter()
+    _log(f"{label}: running ...")
+    results = pipeline.train_and_evaluate(config, workdir, self.make_dataset,
+                                          make_heldout=self.make_heldout)
+    _log(f"{label}: success {results['success_rate']:.3f} in "
+         f"{time.perf_counter() - t0:.0f}s (suite "
+         f"{time.perf_counter() - self.start:.0f}s)")
+    return results
+
+  def main_cells(self) -> list[dict[str, Any]]:
+    s = self.spec
+    todo = [(d, o, k) for d in s.domains for o in s.obs for k in s.seeds]
+    out = []
+    for i, (d, o, k) in enumerate(todo):
+      out.append(self.pipeline_run(
+          self.config(d, o, k),
+          os.path.join(self.workdir, "runs", f"{d}_{o}", f"seed{k}"),
+          f"cell {i + 1}/{len(todo)} {d} {o} seed {k}"))
+    return out
+
+  def dqn_run(self, domain: str, n_rollouts: int, seed: int) -> dict:
+    name = f"{domain}_n{n_rollouts}_seed{seed}"
+    path = os.path.join(self.workdir, "runs", "dqn", name + ".json")
+    done = _read_json(path)
+    if done is not None:
+      return done
+    t0 = time.perf_counter()
+    _log(f"dqn {name}: running ...")
+    row = self.dqn_fn(domain, n_rollouts, seed,
+                      os.path.join(self.workdir, "runs", "dqn", name))
+    row = dict(row, domain=domain, n_rollouts=n_rollouts, seed=seed,
+               seconds=round(time.perf_counter() - t0, 1))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    table_lib.dump(path, row)
+    _log(f"dqn {name}: success {row['success_rate']:.3f}")
+    return row
+
+  def dqn_cells(self) -> list[dict[str, Any]]:
+    """DQN on state input with as many env steps as the dataset has frames."""
+    if not (self.spec.dqn and self.dqn_fn and "state" in self.spec.obs):
+      return []
+    out = []
+    for d in self.spec.domains:
+      n = self.config(d, "state", 0).data.n_rollouts
+      for k in self.spec.seeds:
+        row = self.dqn_run(d, n, k)
+        out.append({"domain": d, "obs": "state", "seed": k,
+                    "success_rate": row["success_rate"]})
+    return out
+
+  def sample_efficiency(self) -> list[dict[str, Any]]:
+    s = self.spec
+    rows = []
+    for n in s.sample_rollouts:
+      for k in s.sample_seeds:
+        config = self.config("open_room", "state", k, n_rollouts=n)
+        frames = n * config.data.rollout_len
+        r = self.pipeline_run(
+            config, os.path.join(self.workdir, "runs", "sample",
+                                 f"open_room_state_n{n}", f"seed{k}"),
+            f"sample efficiency plan2vec {n} rollouts seed {k}")
+        rows.append({"method": "plan2vec", "n_rollouts": n, "frames": frames,
+                     "seed": k, "success_rate": r["success_rate"]})
+        if s.dqn and self.dqn_fn:
+          row = self.dqn_run("open_room", n, k)
+          rows.append({"method": "dqn", "n_rollouts": n, "frames": frames,
+                       "seed": k, "success_rate": row["success_rate"]})
+    table_lib.dump(os.path.join(self.workdir, "sample_efficiency.json"), rows)
+    return rows
+
+  def planning_cost(self) -> list[dict[str, Any]]:
+    """Graphs of growing size with the open_room state seed-0 run's local
+    metric and Phi (trained on its own dataset)."""
+    s = self.spec
+    path = os.path.join(self.workdir, "planning_cost.json")
+    rows = _read_json(path) or []
+    config = self.config("open_room", "state", s.seeds[0])
+    run_dir = os.path.join(self.workdir, "runs", "open_room_state",
+                           f"seed{s.seeds[0]}")
+    self.pipeline_run(config, run_dir, "planning-cost source run")
+    trained = pipeline.load_trained(config, run_dir)
+    for n in s.cost_rollouts:
+      data_config = self.config("open_room", "state", 1000 + n, n_rollouts=n)
+      nodes = n * data_config.data.rollout_len
+      if any(r["nodes"] == nodes for r in rows):
+        continue
+      ds = self.make_dataset(data_config)
+      rows += planning_cost.measure(
+          config, trained, ds, queries=s.cost_queries,
+          num_candidates=s.cost_candidates, seed=config.eval.seed,
+          log=_log)
+      table_lib.dump(path, rows)  # after each size: resumable
+    return rows
+
+  def figures(self, runs, sample_rows, cost_rows) -> None:
+    from p2v_jax import table1_figures as figs  # pylint: disable=import-outside-toplevel
+    out = os.path.join(self.workdir, "figures")
+    panels = []
+    for d in self.spec.domains:
+      folder = os.path.join(self.workdir, "runs", f"{d}_state",
+                            f"seed{self.spec.seeds[0]}")
+      vae_path = os.path.join(folder, "vae_embedding.npy")
+      if os.path.exists(vae_path):
+        with np.load(os.path.join(folder, "dataset.npz")) as f:
+          pos = f["pos"]
+        panels.append({"domain": d, "pos": pos, "vae": np.load(vae_path),
+                       "plan2vec": np.load(os.path.join(folder,
+                                                        "embedding.npy"))})
+    if panels:
+      figs.embeddings_vae_vs_plan2vec(
+          os.path.join(out, "fig4_vae_vs_plan2vec.png"), panels)
+    for r in runs:
+      if r["domain"] == "open_room" and r["obs"] == "state" and r[
+          "seed"] == self.spec.seeds[0]:
+        by_length = {"plan2vec": r["success_by_plan_length"]}
+        by_length.update(r.get("baselines_by_plan_length", {}))
+        figs.success_vs_plan_length(
+            os.path.join(out, "fig6_left_success_vs_plan_length.png"),
+            by_length, "open_room state, seed 0")
+    if sample_rows:
+      figs.sample_efficiency(
+          os.path.join(out, "fig6_centre_sample_efficiency.png"),
+          sample_rows)
+    if cost_rows:
+      figs.planning_cost(os.path.join(out, "fig6_right_planning_cost.png"),
+                         cost_rows)
+
+  def run(self) -> list[dict[str, Any]]:
+    os.makedirs(self.workdir, exist_ok=True)
+    runs = self.main_cells()
+    dqn = self.dqn_cells()
+    cells = table_lib.cell_values(runs)
+    for r in dqn:
+      cells.setdefault((r["domain"], r["obs"], "dqn"), {})[r["seed"]] = r[
+          "success_rate"]
+    table = table_lib.rows(cells)
+    margin_rows = table_lib.margins(table)
+    table_lib.dump(os.path.join(self.workdir, "table1.json"), table)
+    pipeline.atomic_write_text(os.path.join(self.workdir, "table1.md"),
+                               table_lib.markdown(table, margin_rows))
+    extra = {k: _extra_metrics(runs, k) for k in
+             ("rank_correlation", "spl", "path_ratio")}
+    table_lib.dump(os.path.join(self.workdir, "table1_metrics.json"),
+                   {"margins": margin_rows, **extra,
+                    "vae": [{"domain": r["domain"], "obs": r["obs"],
+                             "seed": r["seed"], **r["vae"]}
+                            for r in runs if "vae" in r]})
+    sample_rows = self.sample_efficiency() if self.spec.sample_rollouts \
+        else []
+    cost_rows = self.planning_cost() if self.spec.cost_rollouts else []
+    self.figures(runs, sample_rows, cost_rows)
+    _log(f"done in {time.perf_counter() - self.start:.0f}s: "
+         f"{os.path.join(self.workdir, 'table1.md')}")
+    return table
+
+
+def _extra_metrics(runs, key: str) -> list[dict[str, Any]]:
+  """Mean and per-seed values of one results.json key per (domain, obs)."""
+  by = {}
+  for r in runs:
+    if key in r:
+      by.setdefault((r["domain"], r["obs"]), []).append(r[key])
+  return [{"domain": d, "obs": o, "mean": float(np.mean(v)),
+           "values": [float(x) for x in v]} for (d, o), v in by.items()]

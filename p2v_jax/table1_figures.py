@@ -1,0 +1,113 @@
+"""Figures of the Table 1 suite: paper Fig. 4 and Fig. 6 (left, centre, right).
+
+Inputs are the numbers the suite wrote (results.json of the runs,
+sample_efficiency.json, planning_cost.json); nothing here recomputes them.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
+import numpy as np  # pylint: disable=wrong-import-position
+
+from p2v_jax import viz  # pylint: disable=wrong-import-position
+
+
+def _save(fig, path: str) -> None:
+  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+  tmp = f"{path}.tmp-{os.getpid()}.png"
+  fig.savefig(tmp, dpi=110, bbox_inches="tight")
+  plt.close(fig)
+  os.replace(tmp, path)
+
+
+def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
+                               ) -> None:
+  """Fig. 4: per domain, the VAE latent (top) and Plan2Vec's embedding
+  (bottom, first two principal components), coloured by true position.
+
+  panels: [{"domain", "pos" [N,2], "vae" [N,2+], "plan2vec" [N,D]}].
+  """
+  fig, axes = plt.subplots(2, len(panels), figsize=(3.2 * len(panels), 6.4),
+                           squeeze=False)
+  for col, p in enumerate(panels):
+    colors = viz._position_colors(p["pos"])  # pylint: disable=protected-access
+    for row, key in enumerate(("vae", "plan2vec")):
+      emb = np.asarray(p[key], np.float64)
+      xy = emb[:, :2] if emb.shape[1] == 2 else viz._pca2(  # pylint: disable=protected-access
+          emb, p["pos"])[0]
+      ax = axes[row, col]
+      ax.scatter(xy[:, 0], xy[:, 1], c=colors, s=2, linewidths=0)
+      ax.set_xticks([])
+      ax.set_yticks([])
+      ax.set_title(f"{p['domain']}: {'VAE latent' if key == 'vae' else 'Plan2Vec'}")
+  fig.suptitle("Learned embeddings, coloured by true position "
+               "(VAE top, Plan2Vec bottom)")
+  _save(fig, path)
+
+
+def success_vs_plan_length(path: str, by_length: dict[str, list[dict]],
+                           title: str) -> None:
+  """Fig. 6 left: success rate against the optimal plan length (hops)."""
+  fig, ax = plt.subplots(figsize=(5, 3.6))
+  for name, rows in by_length.items():
+    mid = [np.sqrt(max(r["min_hops"], 1) * r["max_hops"]) for r in rows]
+    ax.plot(mid, [r["success_rate"] for r in rows], "o-", label=name)
+  ax.set_xscale("log", base=2)
+  ax.set_xlabel("optimal plan length (hops on the learned graph)")
+  ax.set_ylabel("success rate")
+  ax.set_ylim(-0.02, 1.02)
+  ax.set_title(title)
+  ax.legend(fontsize=8)
+  _save(fig, path)
+
+
+def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
+  """Fig. 6 centre: success against the amount of experience: Plan2Vec's
+  passive frames vs DQN's environment steps (mean and range over seeds)."""
+  fig, ax = plt.subplots(figsize=(5, 3.6))
+  for method in sorted({r["method"] for r in rows}):
+    sizes = sorted({r["frames"] for r in rows if r["method"] == method})
+    vals = [[r["success_rate"] for r in rows
+             if r["method"] == method and r["frames"] == n] for n in sizes]
+    mean = [np.mean(v) for v in vals]
+    ax.plot(sizes, mean, "o-", label=method)
+    ax.fill_between(sizes, [min(v) for v in vals], [max(v) for v in vals],
+                    alpha=0.2)
+  ax.set_xscale("log")
+  ax.set_xlabel("frames of experience (Plan2Vec: passive; DQN: env steps)")
+  ax.set_ylabel("clean-v1 success rate")
+  ax.set_ylim(-0.02, 1.02)
+  ax.legend(fontsize=8)
+  ax.set_title("sample efficiency, open_room state")
+  _save(fig, path)
+
+
+def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
+  """Fig. 6 right: nodes expanded and seconds per query against graph
+  size, log-log."""
+  fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+  for method in ("plan2vec_greedy", "astar_phi", "dijkstra"):
+    sel = sorted((r for r in rows if r["method"] == method),
+                 key=lambda r: r["nodes"])
+    if not sel:
+      continue
+    n = [r["nodes"] for r in sel]
+    axes[0].plot(n, [r["expanded_per_query"] for r in sel], "o-",
+                 label=method)
+    axes[1].plot(n, [r["seconds_per_query"] for r in sel], "o-",
+                 label=method)
+  for ax, label in zip(axes, ("nodes expanded per query",
+                              "seconds per query")):
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("graph nodes")
+    ax.set_ylabel(label)
+    ax.legend(fontsize=8)
+  axes[1].set_title("greedy: batched jit walk; dijkstra: scipy", fontsize=8)
+  _save(fig, path)

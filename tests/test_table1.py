@@ -1,0 +1,85 @@
+"""Table 1 aggregation by hand, and the suite binary end to end (smoke)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from p2v_jax import table1
+
+
+def result(domain, obs, seed, success, **baselines):
+  return {"domain": domain, "obs": obs, "seed": seed,
+          "success_rate": success, "baselines": baselines}
+
+
+RUNS = [result("c_maze", "image", 0, 1.0, sptm_1step=0.2, vae=0.4,
+               random=0.1, oracle=0.8),
+        result("c_maze", "image", 1, 0.9, sptm_1step=0.3, vae=0.2,
+               random=0.0, oracle=0.7, dijkstra=1.0)]
+
+
+def test_rows_mean_std_and_paper():
+  rows = table1.rows(table1.cell_values(RUNS))
+  by = {r["method"]: r for r in rows}
+  assert [r["method"] for r in rows] == ["plan2vec", "sptm_1step",
+                                         "sptm_full", "vae", "random",
+                                         "oracle"]
+  assert by["plan2vec"]["mean"] == pytest.approx(0.95)
+  assert by["plan2vec"]["std"] == pytest.approx(0.05)
+  assert by["plan2vec"]["seeds"] == [0, 1]
+  assert by["plan2vec"]["paper"] == pytest.approx(0.802)
+  assert by["vae"]["paper"] == pytest.approx(0.527)
+  assert by["oracle"]["paper"] is None  # the paper has no image oracle
+  assert by["sptm_full"]["seeds"] == [1]  # old key "dijkstra" renamed
+
+
+def test_margins_ignore_ground_truth_and_full_search():
+  rows = table1.rows(table1.cell_values(RUNS))
+  (m,) = table1.margins(rows)
+  # best non-GT 1-step rival: vae 0.3 (sptm_1step 0.25, random 0.05)
+  assert m["best_baseline"] == "vae"
+  assert m["margin"] == pytest.approx(0.95 - 0.3)
+  assert m["found_order"] == ["plan2vec", "vae", "sptm_1step", "random"]
+  assert m["order_agrees"]
+  text = table1.markdown(rows, [m])
+  assert "| c_maze | image | 0.950 ± 0.050 (paper 0.802) |" in text
+  assert "+0.650" in text
+
+
+def test_table1_smoke_end_to_end(tmp_path):
+  out = tmp_path / "t1"
+  cmd = [sys.executable, "-m", "experiments.table1", f"--workdir={out}",
+         "--smoke", "--domains=open_room", "--obs=state", "--nodqn",
+         "--sample_rollouts=20", "--cost_rollouts=30,60", "--cost_queries=3"]
+  proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900,
+                        cwd=os.path.dirname(os.path.dirname(__file__)))
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  rows = json.loads((out / "table1.json").read_text())
+  methods = {r["method"] for r in rows}
+  assert {"plan2vec", "sptm_1step", "sptm_full", "vae", "random",
+          "oracle"} <= methods
+  for r in rows:
+    assert set(r) == {"domain", "obs", "method", "seeds", "mean", "std",
+                      "paper"}
+    assert 0.0 <= r["mean"] <= 1.0
+  p2v = next(r for r in rows if r["method"] == "plan2vec")
+  rand = next(r for r in rows if r["method"] == "random")
+  assert p2v["mean"] > rand["mean"] + 0.5
+  cost = json.loads((out / "planning_cost.json").read_text())
+  assert {(r["nodes"], r["method"]) for r in cost} == {
+      (n, m) for n in (300, 600)
+      for m in ("plan2vec_greedy", "astar_phi", "dijkstra")}
+  for name in ("fig4_vae_vs_plan2vec.png",
+               "fig6_left_success_vs_plan_length.png",
+               "fig6_centre_sample_efficiency.png",
+               "fig6_right_planning_cost.png"):
+    assert (out / "figures" / name).stat().st_size > 1000
+  # a second call resumes: nothing is recomputed, the table is the same
+  again = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                         cwd=os.path.dirname(os.path.dirname(__file__)))
+  assert again.returncode == 0, again.stderr[-3000:]
+  assert "running" not in again.stderr
+  assert json.loads((out / "table1.json").read_text()) == rows
