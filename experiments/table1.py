@@ -41,7 +41,8 @@ flags.mark_flags_as_required(["workdir"])
 
 
 def _ints(values, default):
-  return tuple(int(v) for v in (default if values is None else values) if v)
+  values = default if values is None else values
+  return tuple(int(v) for v in values if str(v).strip())
 
 
 def main(argv):

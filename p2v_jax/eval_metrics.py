@@ -36,7 +36,9 @@ def spl(success: np.ndarray, hops: np.ndarray,
     return float("nan")
   opt = np.maximum(np.asarray(optimal_hops, np.float64), 1)
   walked = np.maximum(np.asarray(hops, np.float64), 1)
-  ratio = np.where(success, opt / np.maximum(walked, opt), 0.0)
+  ratio = np.zeros(success.shape)
+  ok = success & np.isfinite(opt)
+  ratio[ok] = opt[ok] / np.maximum(walked[ok], opt[ok])
   return float(ratio.mean())
 
 

@@ -7,6 +7,7 @@ score episodes, for the oracle baseline (labelled as such) and for plots.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from typing import Any
 
@@ -128,6 +129,42 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                        "cost is expanded_per_query.sptm_full)",
           "random": "Phi with untrained weights, same architecture"},
   }
+
+
+def vae_embedding(config, ds: TrajectoryDataset,
+                  workdir: str) -> tuple[np.ndarray, dict[str, Any]]:
+  """The VAE baseline's latent means of every node, trained on `obs` only.
+
+  Cached in workdir (vae_embedding.npy, vae.json) so a resumed evaluation
+  does not retrain; also writes figures/vae_samples.png (reconstructions
+  and prior samples) for images.
+  """
+  from p2v_jax import vae as vae_lib  # pylint: disable=import-outside-toplevel
+  emb_path = os.path.join(workdir, "vae_embedding.npy")
+  info_path = os.path.join(workdir, "vae.json")
+  if os.path.exists(emb_path) and os.path.exists(info_path):
+    with open(info_path) as f:
+      return np.load(emb_path), json.load(f)
+  c = config.eval
+  result = vae_lib.train_vae(ds.obs, latent=c.vae_latent,
+                             steps=c.vae_steps or None, seed=config.seed)
+  emb = vae_lib.encode_all(result, ds.obs)
+  info = {"latent": c.vae_latent, "steps": result.steps,
+          "train_seconds": round(result.train_time_s, 1),
+          "heldout": result.metrics, "heldout_at_init": result.init_metrics}
+  if ds.is_image and config.figures:
+    from p2v_jax import viz  # pylint: disable=import-outside-toplevel
+    rng = np.random.default_rng(0)
+    frames = ds.obs[rng.choice(ds.num_frames, 8, replace=False)]
+    viz.plot_vae_samples(os.path.join(workdir, "figures", "vae_samples.png"),
+                         frames, vae_lib.reconstructions(result, frames),
+                         vae_lib.samples(result, 8, seed=config.seed))
+  atomic_save_npy(emb_path, emb)
+  tmp = f"{info_path}.tmp-{os.getpid()}"
+  with open(tmp, "w") as f:
+    json.dump(info, f, indent=2)
+  os.replace(tmp, info_path)
+  return emb, info
 
 
 def beyond_success(config, ds: TrajectoryDataset, graph: graph_lib.Graph,

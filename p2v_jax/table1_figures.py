@@ -6,24 +6,15 @@ sample_efficiency.json, planning_cost.json); nothing here recomputes them.
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # pylint: disable=wrong-import-position
-import numpy as np  # pylint: disable=wrong-import-position
+from p2v_jax import viz
 
-from p2v_jax import viz  # pylint: disable=wrong-import-position
-
-
-def _save(fig, path: str) -> None:
-  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-  tmp = f"{path}.tmp-{os.getpid()}.png"
-  fig.savefig(tmp, dpi=110, bbox_inches="tight")
-  plt.close(fig)
-  os.replace(tmp, path)
+# pyplot-free figures, written atomically (see viz)
+_new_figure = viz._new_figure  # pylint: disable=protected-access
+_save = viz._save  # pylint: disable=protected-access
 
 
 def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
@@ -33,8 +24,8 @@ def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
 
   panels: [{"domain", "pos" [N,2], "vae" [N,2+], "plan2vec" [N,D]}].
   """
-  fig, axes = plt.subplots(2, len(panels), figsize=(3.2 * len(panels), 6.4),
-                           squeeze=False)
+  fig = _new_figure(figsize=(3.2 * len(panels), 6.4))
+  axes = fig.subplots(2, len(panels), squeeze=False)
   for col, p in enumerate(panels):
     colors = viz._position_colors(p["pos"])  # pylint: disable=protected-access
     for row, key in enumerate(("vae", "plan2vec")):
@@ -54,7 +45,8 @@ def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
 def success_vs_plan_length(path: str, by_length: dict[str, list[dict]],
                            title: str) -> None:
   """Fig. 6 left: success rate against the optimal plan length (hops)."""
-  fig, ax = plt.subplots(figsize=(5, 3.6))
+  fig = _new_figure(figsize=(5, 3.6))
+  ax = fig.subplots()
   for name, rows in by_length.items():
     mid = [np.sqrt(max(r["min_hops"], 1) * r["max_hops"]) for r in rows]
     ax.plot(mid, [r["success_rate"] for r in rows], "o-", label=name)
@@ -70,7 +62,8 @@ def success_vs_plan_length(path: str, by_length: dict[str, list[dict]],
 def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
   """Fig. 6 centre: success against the amount of experience: Plan2Vec's
   passive frames vs DQN's environment steps (mean and range over seeds)."""
-  fig, ax = plt.subplots(figsize=(5, 3.6))
+  fig = _new_figure(figsize=(5, 3.6))
+  ax = fig.subplots()
   for method in sorted({r["method"] for r in rows}):
     sizes = sorted({r["frames"] for r in rows if r["method"] == method})
     vals = [[r["success_rate"] for r in rows
@@ -91,7 +84,8 @@ def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
 def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
   """Fig. 6 right: nodes expanded and seconds per query against graph
   size, log-log."""
-  fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+  fig = _new_figure(figsize=(9, 3.6))
+  axes = fig.subplots(1, 2)
   for method in ("plan2vec_greedy", "astar_phi", "dijkstra"):
     sel = sorted((r for r in rows if r["method"] == method),
                  key=lambda r: r["nodes"])

@@ -570,3 +570,22 @@ def plot_frame_neighbors(path, obs, queries, neighbors, scores, labels=None):
   fig.suptitle('sample frames (red) and their graph neighbours, '
                'local-metric score above each', fontsize=9)
   return _save(fig, path)
+
+
+def plot_vae_samples(path, frames, recons, samples):
+  """VAE baseline: input frames, their reconstructions and prior samples
+  (rows), uint8 [K, H, W] each."""
+  rows = (("input", frames), ("reconstruction", recons), ("prior sample",
+                                                          samples))
+  k = max(len(frames), len(samples))
+  fig = _new_figure(figsize=(1.2 * k, 3.9))
+  axes = fig.subplots(3, k, squeeze=False)
+  for r, (label, images) in enumerate(rows):
+    for c in range(k):
+      ax = axes[r, c]
+      ax.axis("off")
+      if c < len(images):
+        ax.imshow(np.asarray(images[c]).squeeze(), cmap="gray", vmin=0,
+                  vmax=255)
+    axes[r, 0].set_title(label, fontsize=8, loc="left")
+  _save(fig, path)
