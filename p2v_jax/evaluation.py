@@ -40,8 +40,36 @@ class LocalMetricGoalCost:
 
 
 def position_cost(cand, goals, pos):
-  """Oracle: true straight-line distance (context only; uses ground truth)."""
-  return jnp.linalg.norm(pos[cand] - pos[goals][:, None], axis=-1)
+  """Oracle: true straight-line distance (context only; uses ground truth).
+  For segments [N, S, 2], the mean distance over segments."""
+  d = jnp.linalg.norm(pos[cand] - pos[goals][:, None], axis=-1)
+  return d.mean(-1) if pos.ndim == 3 else d
+
+
+def success_radius(eval_config, ds: TrajectoryDataset,
+                   truth: np.ndarray) -> float:
+  """The configured radius, or with `success_radius <= 0`, a quantile
+  (`success_quantile`) of the ground-truth distance between consecutive
+  frames: "within about one step of the goal" for domains (rope) that have
+  no natural unit of distance."""
+  if eval_config.success_radius > 0:
+    return float(eval_config.success_radius)
+  nxt = ds.next_index()
+  has = nxt >= 0
+  step = planning.truth_distance(truth[has], truth[nxt[has]],
+                                 truth.ndim == 3)
+  return float(np.quantile(step, eval_config.success_quantile))
+
+
+def ground_truth(ds: TrajectoryDataset) -> np.ndarray:
+  """What success is scored on: rope segments [N, S, 2] where the dataset
+  has them, else positions [N, 2]."""
+  if ds.segments is not None:
+    return ds.segments
+  if ds.pos is None:
+    raise ValueError("clean-v1 evaluation needs ground truth ('pos' or "
+                     "'segments') in the dataset (used for scoring only)")
+  return ds.pos
 
 
 def atomic_save_npy(path: str, array: np.ndarray) -> None:
@@ -58,32 +86,32 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   `inputs` [N, F] is what Phi reads (models.phi_inputs of every node).
   """
   c = config.eval
-  if ds.pos is None:
-    raise ValueError("clean-v1 evaluation needs ground-truth 'pos' in the "
-                     "dataset (used for scoring only)")
+  truth = ground_truth(ds)
+  radius = success_radius(c, ds, truth)
   embedding = np.asarray(
       p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
   atomic_save_npy(os.path.join(workdir, "embedding.npy"), embedding)
   pairs = planning.test_pairs(ds.num_frames, c.episodes, c.seed)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
   optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
-                                         ds.pos, c.success_radius)
+                                         truth, radius)
 
   def run(goal_cost, aux):
     paths = np.asarray(planning.greedy_walks(
         graph, aux, starts, goals, goal_cost=goal_cost, horizon=c.horizon))
-    return planning.evaluate(paths, pairs, ds.pos, optimal,
-                             c.success_radius), paths
+    return planning.evaluate(paths, pairs, truth, optimal,
+                             radius), paths
 
   main, paths = run(planning.embedding_cost, jnp.asarray(embedding))
   main.update(beyond_success(config, ds, graph, embedding, pairs, paths,
-                             optimal))
+                             optimal, radius))
+  main["success_radius"] = radius
   extra = {}
   baselines, by_length = {}, {}
 
   def record(name, walked):
-    ok, _ = planning.score_walks(walked, pairs[:, 1], ds.pos,
-                                 c.success_radius)
+    ok, _ = planning.score_walks(walked, pairs[:, 1], truth,
+                                 radius)
     baselines[name] = float(ok.mean())
     by_length[name] = eval_metrics.success_by_plan_length(ok, optimal)
 
@@ -101,7 +129,7 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       remb = p2v_lib.embed_nodes(rnet, rparams, jnp.asarray(rinputs))
       record(name, run(planning.embedding_cost, remb)[1])
     elif name == "oracle":
-      record(name, run(position_cost, jnp.asarray(ds.pos))[1])
+      record(name, run(position_cost, jnp.asarray(truth))[1])
     elif name in ("dijkstra", "sptm_full"):
       reached = optimal <= c.horizon
       baselines[name] = float(np.mean(reached))
@@ -169,13 +197,15 @@ def vae_embedding(config, ds: TrajectoryDataset,
 
 def beyond_success(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                    embedding: np.ndarray, pairs: np.ndarray,
-                   paths: np.ndarray, optimal: np.ndarray) -> dict[str, Any]:
+                   paths: np.ndarray, optimal: np.ndarray,
+                   radius: float) -> dict[str, Any]:
   """SPL, success against plan length, the rank correlation of
   ||Phi(x) - Phi(g)|| with the true shortest-path length, and the planning
   cost of greedy vs full search (SPTM full = Dijkstra) on a few test pairs."""
   c = config.eval
-  success, hops = planning.score_walks(paths, pairs[:, 1], ds.pos,
-                                       c.success_radius)
+  truth = ground_truth(ds)
+  success, hops = planning.score_walks(paths, pairs[:, 1], truth,
+                                       radius)
   out = {"spl": eval_metrics.spl(success, hops, optimal),
          "success_by_plan_length": eval_metrics.success_by_plan_length(
              success, optimal)}
@@ -190,7 +220,8 @@ def beyond_success(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   cost = {"plan2vec_greedy": [], "astar_phi": [], "sptm_full": []}
   for start, goal in pairs[:c.cost_queries]:
     h = np.linalg.norm(embedding - embedding[goal], axis=1)
-    region = np.linalg.norm(ds.pos - ds.pos[goal], axis=1) < c.success_radius
+    region = planning.truth_distance(truth, truth[goal],
+                                     truth.ndim == 3) < radius
     for name, res in (
         ("plan2vec_greedy", graph_search.greedy_descent(
             csr, start, region, h, c.horizon)),

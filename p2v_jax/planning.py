@@ -67,15 +67,24 @@ def wilson_interval(successes: int, total: int,
   return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
+def truth_distance(a: np.ndarray, b: np.ndarray, segmented: bool):
+  """Ground-truth distance of broadcastable points [..., 2], or of shapes
+  [..., S, 2] (rope segments: the mean distance over corresponding
+  segments) when `segmented`."""
+  d = np.linalg.norm(a - b, axis=-1)
+  return d.mean(-1) if segmented else d
+
+
 def score_walks(paths: np.ndarray, goals: np.ndarray, pos: np.ndarray,
                 success_radius: float) -> tuple[np.ndarray, np.ndarray]:
   """Success and hops of each walk; the episode ends at the first node
-  within `success_radius` (true distance) of the goal.
+  within `success_radius` (true distance) of the goal. `pos` is ground truth
+  [N, 2], or [N, S, 2] segments (see truth_distance).
 
   Returns:
     success bool [P]; hops int [P] (steps to the first success, or -1).
   """
-  dist = np.linalg.norm(pos[paths] - pos[goals][:, None], axis=-1)
+  dist = truth_distance(pos[paths], pos[goals][:, None], pos.ndim == 3)
   inside = dist < success_radius
   success = inside.any(axis=1)
   hops = np.where(success, np.argmax(inside, axis=1), -1)
@@ -90,7 +99,7 @@ def fewest_hops_to_goal(graph: Graph, starts: np.ndarray, goals: np.ndarray,
   hops = graph_lib.hop_distances(graph, unique)  # [S, N]
   out = np.empty(len(starts))
   for i, (row, goal) in enumerate(zip(inverse, goals)):
-    region = np.linalg.norm(pos - pos[goal], axis=1) < success_radius
+    region = truth_distance(pos, pos[goal], pos.ndim == 3) < success_radius
     out[i] = hops[row, region].min()
   return out
 
