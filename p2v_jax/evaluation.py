@@ -48,17 +48,55 @@ def position_cost(cand, goals, pos):
 
 def success_radius(eval_config, ds: TrajectoryDataset,
                    truth: np.ndarray) -> float:
-  """The configured radius, or with `success_radius <= 0`, a quantile
-  (`success_quantile`) of the ground-truth distance between consecutive
-  frames: "within about one step of the goal" for domains (rope) that have
-  no natural unit of distance."""
-  if eval_config.success_radius > 0:
+  """The radius of the goal region, by `eval.success_rule`:
+
+  - "radius": `success_radius` (navigation: 0.04 in arena units);
+  - "step_quantile": the `success_quantile` of the ground-truth distance
+    between consecutive frames, "within about one step of the goal", for
+    domains (rope) with no natural unit of distance;
+  - "node_spacing": `success_spacings` x the dataset's meta["node_spacing"]
+    (StreetLearn: the goal's panorama and its neighbours).
+  """
+  rule = eval_config.success_rule
+  if rule == "radius":
     return float(eval_config.success_radius)
-  nxt = ds.next_index()
-  has = nxt >= 0
-  step = planning.truth_distance(truth[has], truth[nxt[has]],
-                                 truth.ndim == 3)
-  return float(np.quantile(step, eval_config.success_quantile))
+  if rule == "step_quantile":
+    nxt = ds.next_index()
+    has = nxt >= 0
+    step = planning.truth_distance(truth[has], truth[nxt[has]],
+                                   truth.ndim == 3)
+    return float(np.quantile(step, eval_config.success_quantile))
+  if rule == "node_spacing":
+    if "node_spacing" not in ds.meta:
+      raise ValueError("eval.success_rule='node_spacing' needs "
+                       "meta['node_spacing'] in the dataset")
+    return float(eval_config.success_spacings * ds.meta["node_spacing"])
+  raise ValueError(f"unknown eval.success_rule {rule!r}")
+
+
+def evaluation_pairs(eval_config, ds: TrajectoryDataset, truth: np.ndarray,
+                     radius: float) -> np.ndarray:
+  """int32 [episodes, 2] (start, goal) test pairs: uniform (`clean-v1`), or
+  with `max_goal_steps > 0` goals drawn uniformly among the nodes at most
+  that many true steps from the start and outside its goal region (Table 2:
+  steps of node spacing along the ground-truth graph; evaluation only)."""
+  c = eval_config
+  if c.max_goal_steps <= 0:
+    return planning.test_pairs(ds.num_frames, c.episodes, c.seed)
+  spacing = float(ds.meta["node_spacing"])
+  rng = np.random.default_rng(c.seed)
+  starts = rng.integers(0, ds.num_frames, c.episodes)
+  steps = eval_metrics.true_path_lengths(truth, starts,
+                                         1.5 * spacing) / spacing
+  pairs = np.empty((c.episodes, 2), np.int32)
+  for i, (start, row) in enumerate(zip(starts, steps)):
+    far = planning.truth_distance(truth, truth[start], False) >= radius
+    choice = np.nonzero((row <= c.max_goal_steps) & far)[0]
+    if len(choice) == 0:
+      raise ValueError(f"no goal within {c.max_goal_steps} steps of node "
+                       f"{start}")
+    pairs[i] = start, rng.choice(choice)
+  return pairs
 
 
 def ground_truth(ds: TrajectoryDataset) -> np.ndarray:
@@ -91,7 +129,7 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   embedding = np.asarray(
       p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
   atomic_save_npy(os.path.join(workdir, "embedding.npy"), embedding)
-  pairs = planning.test_pairs(ds.num_frames, c.episodes, c.seed)
+  pairs = evaluation_pairs(c, ds, truth, radius)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
   optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
                                          truth, radius)
@@ -267,11 +305,50 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   return float(np.mean((dist < c.success_radius).any(axis=1)))
 
 
+def write_sequence_figures(config, ds: TrajectoryDataset,
+                           graph: graph_lib.Graph, metric: LocalMetric,
+                           lm_params, workdir: str) -> None:
+  """Rope / StreetLearn figures: neighbours per node split into same- and
+  other-trajectory neighbours (paper Fig. 8) and a visual plan strip with
+  trajectory / step above and the local-metric score of each step below
+  (Fig. 9)."""
+  from p2v_jax import viz  # pylint: disable=import-outside-toplevel
+  out = os.path.join(workdir, "figures")
+  idx, mask = jax.device_get((graph.idx, graph.mask))
+  same = (ds.traj_id[idx] == ds.traj_id[:, None]) & mask
+  viz.plot_neighbor_histogram(os.path.join(out, "neighbors_per_node.png"),
+                              same.sum(1), (mask & ~same).sum(1),
+                              threshold=config.graph.radius)
+  paths = np.load(os.path.join(workdir, "eval_paths.npy"))
+  truth = ground_truth(ds)
+  pairs = evaluation_pairs(config.eval, ds, truth,
+                           success_radius(config.eval, ds, truth))
+  ok, hops = planning.score_walks(paths, pairs[:len(paths), 1], truth,
+                                  success_radius(config.eval, ds, truth))
+  pick = int(np.argmax(ok)) if ok.any() else 0
+  walk = paths[pick][:hops[pick] + 1] if ok[pick] else paths[pick]
+  walk = walk[np.concatenate([[True], walk[1:] != walk[:-1]])][:12]
+  goal = int(pairs[pick, 1])
+  frames = np.concatenate([walk, [goal]])
+  scores = score_pairs(metric, lm_params, ds.obs, walk[:-1].astype(np.int32),
+                       walk[1:].astype(np.int32)) if len(walk) > 1 else []
+  below = [f"f={s:.2f}" for s in np.asarray(scores)] + ["", "goal"]
+  above = [f"traj {ds.traj_id[i]} / t {ds.t[i]}" for i in frames]
+  viz.plot_plan_strip(os.path.join(out, "plan_strip.png"), ds.obs[frames],
+                      above, below[:len(frames)],
+                      title=("reached" if ok[pick] else "not reached") +
+                      f" in {len(walk) - 1} hops")
+
+
 def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                   metric: LocalMetric, lm_params, workdir: str) -> None:
   """Paper figures 3a, 3c, 4, 5 and sample plans into workdir/figures/."""
   from p2v_jax import viz  # matplotlib only when figures are asked for
 
+  if config.domain != "navigation":
+    write_sequence_figures(config, ds, graph, metric, lm_params, workdir)
+    if config.domain == "rope":
+      return
   out = os.path.join(workdir, "figures")
   walls = np.asarray(ds.meta.get("walls", np.zeros((0, 2, 2))), np.float64)
   if walls.size == 0:

@@ -589,3 +589,40 @@ def plot_vae_samples(path, frames, recons, samples):
                   vmax=255)
     axes[r, 0].set_title(label, fontsize=8, loc="left")
   _save(fig, path)
+
+
+def plot_neighbor_histogram(path, same_counts, other_counts, threshold=None):
+  """Paper Fig. 8: neighbours per node, from the node's own trajectory and
+  from other trajectories (int [N] each)."""
+  fig = _new_figure(figsize=(5.5, 3.4))
+  ax = fig.subplots()
+  top = int(max(np.max(same_counts, initial=0),
+                np.max(other_counts, initial=0))) + 2
+  bins = np.arange(0, top) - 0.5 if top <= 60 else 40
+  ax.hist(same_counts, bins=bins, alpha=0.6, label='same trajectory')
+  ax.hist(other_counts, bins=bins, alpha=0.6, label='other trajectories')
+  ax.set_xlabel('neighbours per node')
+  ax.set_ylabel('nodes')
+  title = 'neighbours in the learned graph'
+  if threshold is not None:
+    title += f' (threshold {threshold:g})'
+  ax.set_title(title, fontsize=9)
+  ax.legend(fontsize=8)
+  _save(fig, path)
+
+
+def plot_plan_strip(path, frames, above, below, title=None):
+  """Paper Fig. 9: the frames of a plan in a row (uint8 [K, H, W]), a label
+  above each (trajectory / step) and one below (local-metric score)."""
+  k = len(frames)
+  fig = _new_figure(figsize=(1.25 * k, 1.9))
+  axes = fig.subplots(1, k, squeeze=False)[0]
+  for ax, frame, top, bottom in zip(axes, frames, above, below):
+    ax.imshow(np.asarray(frame).squeeze(), cmap='gray', vmin=0, vmax=255)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(top, fontsize=6)
+    ax.set_xlabel(bottom, fontsize=7)
+  if title:
+    fig.suptitle(title, fontsize=9)
+  _save(fig, path)
