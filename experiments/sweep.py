@@ -2,6 +2,8 @@ r"""Runs navigation configs over several seeds and tabulates clean-v1 results.
 
   python -m experiments.sweep --configs=open_room_state,table_state,c_maze_state \
       --seeds=0,1,2 --out=workdirs/sweep [--override=data.n_rollouts=100]
+  python -m experiments.sweep --config_module=streetlearn --configs=small,medium \
+      --seeds=0,1,2 --out=workdirs/streetlearn
 
 Each (config, seed) runs in OUT/<config>[<tag>]/seed<k> (resumable: finished
 runs are read back, not recomputed). Writes OUT/summary.json and prints a
@@ -16,11 +18,15 @@ from absl import flags
 from absl import logging
 
 from experiments.common import make_dataset, make_heldout
-from experiments.configs import nav
+import importlib
 from p2v_jax import pipeline
 from p2v_jax import sweep as sweep_lib
 
-_CONFIGS = flags.DEFINE_list("configs", ["c_maze_state"], "nav.py args.")
+_CONFIGS = flags.DEFINE_list("configs", ["c_maze_state"],
+                             "get_config args of --config_module.")
+_MODULE = flags.DEFINE_enum("config_module", "nav",
+                            ["nav", "rope", "streetlearn"],
+                            "experiments/configs/<module>.py")
 _SEEDS = flags.DEFINE_list("seeds", ["0", "1", "2"], "Training seeds.")
 _OUT = flags.DEFINE_string("out", None, "Output folder.")
 _OVERRIDE = flags.DEFINE_multi_string(
@@ -32,20 +38,22 @@ def main(argv):
   del argv
   logging.set_verbosity(logging.WARNING)
   rows = []
+  configs = importlib.import_module(f"experiments.configs.{_MODULE.value}")
   for arg in _CONFIGS.value:
     for seed in map(int, _SEEDS.value):
-      config = nav.get_config(arg)
+      config = configs.get_config(arg)
       config.seed = seed
       config.quiet = True
       sweep_lib.apply_overrides(config, _OVERRIDE.value)
-      workdir = os.path.join(_OUT.value, arg + _TAG.value, f"seed{seed}")
+      name = (arg or _MODULE.value).replace(",", "_")
+      workdir = os.path.join(_OUT.value, name + _TAG.value, f"seed{seed}")
       results = sweep_lib.read_results(workdir)
       if results is None:
         results = pipeline.train_and_evaluate(
             config, workdir, make_dataset, make_heldout=make_heldout)
 
-      rows.append(dict(results, config=arg, tag=_TAG.value))
-      print(f"{arg}{_TAG.value} seed {seed}: success "
+      rows.append(dict(results, config=name, tag=_TAG.value))
+      print(f"{name}{_TAG.value} seed {seed}: success "
             f"{results['success_rate']:.3f} path_ratio "
             f"{results['path_ratio']:.3f} total "
             f"{results['timings_s']['total']:.1f}s", flush=True)

@@ -129,6 +129,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.graph.num_neighbors = 64
     c.plan2vec.checkpoint_every = 1000
     c.eval.episodes = 200
+    c.eval.vae_steps = 300
     if image:
       c.plan2vec.steps = 2000
   return c
