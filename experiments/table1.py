@@ -32,6 +32,9 @@ _DQN = flags.DEFINE_bool("dqn", True, "Run the DQN baseline (state input).")
 _SAMPLE = flags.DEFINE_list(
     "sample_rollouts", None, "Fig. 6 centre: rollout counts (default "
     "10,30,100,300,1000; smoke 10,100); empty list to skip.")
+_SAMPLE_SEEDS = flags.DEFINE_list("sample_seeds", None,
+                                  "Seeds of the sample-efficiency sweep "
+                                  "(default 0,1; smoke 0).")
 _COST = flags.DEFINE_list(
     "cost_rollouts", None, "Fig. 6 right: rollouts of 10 frames per graph "
     "(default 100,1000,10000 = 1k-100k nodes; smoke 100,300); empty: skip.")
@@ -56,7 +59,7 @@ def main(argv):
       smoke=smoke, dqn=_DQN.value,
       sample_rollouts=_ints(_SAMPLE.value, (10, 100) if smoke
                             else (10, 30, 100, 300, 1000)),
-      sample_seeds=(0,) if smoke else (0, 1, 2),
+      sample_seeds=_ints(_SAMPLE_SEEDS.value, (0,) if smoke else (0, 1)),
       cost_rollouts=_ints(_COST.value, (100, 300) if smoke
                           else (100, 1000, 10000)),
       cost_queries=_COST_QUERIES.value or (5 if smoke else 20))

@@ -140,10 +140,16 @@ class Suite:
       for k in s.sample_seeds:
         config = self.config("open_room", "state", k, n_rollouts=n)
         frames = n * config.data.rollout_len
+        folder = os.path.join(self.workdir, "runs", "sample",
+                              f"open_room_state_n{n}", f"seed{k}")
+        if (n == self.config("open_room", "state", k).data.n_rollouts
+            and k in s.seeds and "open_room" in s.domains):
+          # the main cell's run is this run
+          folder = os.path.join(self.workdir, "runs", "open_room_state",
+                                f"seed{k}")
         r = self.pipeline_run(
-            config, os.path.join(self.workdir, "runs", "sample",
-                                 f"open_room_state_n{n}", f"seed{k}"),
-            f"sample efficiency plan2vec {n} rollouts seed {k}")
+            config, folder, f"sample efficiency plan2vec {n} rollouts seed "
+            f"{k}")
         rows.append({"method": "plan2vec", "n_rollouts": n, "frames": frames,
                      "seed": k, "success_rate": r["success_rate"]})
         if s.dqn and self.dqn_fn:

@@ -1,4 +1,4 @@
-"""Rope config (paper §5.2): `get_config("")` or `get_config("smoke")`.
+"""Rope config (paper §5.2): `get_config("")` (or "full") or "smoke".
 
   --config=experiments/configs/rope.py            # generated stand-in
   --config=experiments/configs/rope.py --config.data_path=rope.npz
@@ -18,8 +18,9 @@ from experiments.configs import nav
 
 
 def get_config(arg: str = "") -> ml_collections.ConfigDict:
-  if arg not in ("", "smoke"):
-    raise ValueError(f"config arg must be '' or 'smoke', got {arg!r}")
+  if arg not in ("", "full", "smoke"):
+    raise ValueError(f"config arg must be '', 'full' or 'smoke', got "
+                     f"{arg!r}")
   smoke = arg == "smoke"
   c = nav.get_config("c_maze_image" + (",smoke" if smoke else ""))
   c.domain = "rope"
