@@ -74,6 +74,29 @@ def rgb_to_grey(rgb: np.ndarray) -> np.ndarray:
   return luma.astype(np.uint8)
 
 
+def open_renderer(model: mujoco.MjModel, height: int, width: int,
+                  keep_skybox: bool = False) -> mujoco.Renderer:
+  """An offscreen mujoco.Renderer with shadows, reflections, fog (and the
+  skybox unless kept) switched off: flat, fast frames.
+
+  Raises:
+    RenderError: the GL backend cannot create an offscreen context.
+  """
+  try:
+    renderer = mujoco.Renderer(model, height, width)
+  except Exception as e:  # pylint: disable=broad-except
+    # EGL, OSMesa and GLFW each fail in their own way (ImportError,
+    # RuntimeError, mujoco.FatalError, ...).
+    raise RenderError(gl_help(e)) from e
+  off = [mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+         mujoco.mjtRndFlag.mjRND_FOG]
+  if not keep_skybox:
+    off.append(mujoco.mjtRndFlag.mjRND_SKYBOX)
+  for flag in off:
+    renderer.scene.flags[flag] = 0
+  return renderer
+
+
 class TopDownRenderer:
   """Square grey frames of a model posed by qpos, from one named camera.
 
@@ -111,19 +134,7 @@ class TopDownRenderer:
     self._camera = mujoco.MjvCamera()
     self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
     self._camera.fixedcamid = camera_id
-    try:
-      self._renderer = mujoco.Renderer(model, self.image_size,
-                                       self.image_size)
-    except Exception as e:  # pylint: disable=broad-except
-      # EGL, OSMesa and GLFW each fail in their own way (ImportError,
-      # RuntimeError, mujoco.FatalError, ...).
-      raise RenderError(gl_help(e)) from e
-    flags = self._renderer.scene.flags
-    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW,
-                 mujoco.mjtRndFlag.mjRND_REFLECTION,
-                 mujoco.mjtRndFlag.mjRND_SKYBOX,
-                 mujoco.mjtRndFlag.mjRND_FOG):
-      flags[flag] = 0
+    self._renderer = open_renderer(model, self.image_size, self.image_size)
 
   def render(self, qpos: np.ndarray) -> np.ndarray:
     """One frame per pose.

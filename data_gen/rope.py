@@ -386,17 +386,8 @@ class RopeRenderer:
     self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
     self._camera.fixedcamid = mujoco.mj_name2id(
         model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA)
-    try:
-      self._renderer = mujoco.Renderer(model, self.image_size,
-                                       self.image_size)
-    except Exception as e:  # pylint: disable=broad-except
-      raise render_lib.RenderError(render_lib.gl_help(e)) from e
-    scene_flags = self._renderer.scene.flags
-    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW,
-                 mujoco.mjtRndFlag.mjRND_REFLECTION,
-                 mujoco.mjtRndFlag.mjRND_SKYBOX,
-                 mujoco.mjtRndFlag.mjRND_FOG):
-      scene_flags[flag] = 0
+    self._renderer = render_lib.open_renderer(model, self.image_size,
+                                              self.image_size)
 
   def render(self, segments: np.ndarray) -> np.ndarray:
     """One frame per rope configuration.

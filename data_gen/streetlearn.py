@@ -318,14 +318,8 @@ def render_panoramas(city: City,
   with tempfile.TemporaryDirectory() as texture_dir:
     model = mujoco.MjModel.from_xml_string(build_mjcf(city, texture_dir))
   data = mujoco.MjData(model)
-  try:
-    renderer = mujoco.Renderer(model, FACE_SIZE, FACE_SIZE)
-  except Exception as e:  # pylint: disable=broad-except
-    raise render_lib.RenderError(render_lib.gl_help(e)) from e
-  for flag in (mujoco.mjtRndFlag.mjRND_SHADOW,
-               mujoco.mjtRndFlag.mjRND_REFLECTION,
-               mujoco.mjtRndFlag.mjRND_FOG):
-    renderer.scene.flags[flag] = 0
+  renderer = render_lib.open_renderer(model, FACE_SIZE, FACE_SIZE,
+                                      keep_skybox=True)
   index, weight = _bilinear_table(*equirect_lookup(), FACE_SIZE)
   faces = np.empty((len(CUBE_FACES), FACE_SIZE, FACE_SIZE, 3), np.uint8)
   jpegs, began = [], time.perf_counter()
