@@ -32,8 +32,10 @@ def streetlearn_dataset(config, seed: int):
   from data_gen import streetlearn as city  # pylint: disable=import-outside-toplevel
   with tempfile.TemporaryDirectory() as tmp:
     folder = f"{tmp}/city"
-    city.generate(folder, size=c.subset, seed=seed)
-    return streetlearn.load_streetlearn(folder, "all", **kw)
+    meta = city.generate(folder, size=c.subset, seed=seed)
+    ds = streetlearn.load_streetlearn(folder, "all", **kw)
+  ds.meta["city_aliasing"] = meta["aliasing"]  # measured by the generator
+  return ds
 
 
 def make_heldout(config):
