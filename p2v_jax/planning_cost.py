@@ -55,10 +55,16 @@ def candidate_graph(config, metric, lm_params, ds: TrajectoryDataset,
 
 
 def measure(config, run, ds: TrajectoryDataset, *, queries: int,
-            num_candidates: int, seed: int,
+            num_candidates: int, seed: int, timing_queries: int = 1000,
             log=print) -> list[dict[str, Any]]:
   """Rows {"nodes", "method", "expanded_per_query", "seconds_per_query",
-  "path_length", ...} for one graph size (`run`: pipeline.TrainedRun)."""
+  "path_length", ...} for one graph size (`run`: pipeline.TrainedRun).
+
+  The counted searches run `queries` pairs; Plan2Vec's batched greedy walk
+  is timed on `timing_queries` pairs (a batch amortises the per-step loop
+  overhead, as planning many queries at once would) and scipy's Dijkstra
+  on the first `queries` sources.
+  """
   start_time = time.perf_counter()
   graph = candidate_graph(config, run.metric, run.lm_params, ds,
                           num_candidates)
@@ -75,14 +81,22 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
       f"{mat.nnz} edges")
 
   # Plan2Vec greedy: batched, jitted walks (compile outside the timing)
+  timing_pairs = planning.test_pairs(n, timing_queries, seed + 1)
   walk = lambda: planning.greedy_walks(
-      graph, jnp.asarray(emb, jnp.float32), jnp.asarray(pairs[:, 0]),
-      jnp.asarray(pairs[:, 1]), goal_cost=planning.embedding_cost,
+      graph, jnp.asarray(emb, jnp.float32), jnp.asarray(timing_pairs[:, 0]),
+      jnp.asarray(timing_pairs[:, 1]), goal_cost=planning.embedding_cost,
       horizon=horizon).block_until_ready()
   walk()
   t0 = time.perf_counter()
-  walk()
-  greedy_seconds = (time.perf_counter() - t0) / queries
+  timing_paths = np.asarray(walk())
+  greedy_seconds = (time.perf_counter() - t0) / timing_queries
+  # The scan walks the whole horizon; a planner that stops on arrival (the
+  # evaluator's done signal, as in clean-v1) pays per step, for its hops.
+  arrived, arrival_hops = planning.score_walks(
+      timing_paths, timing_pairs[:, 1], ds.pos, radius)
+  greedy_to_arrival = (greedy_seconds / horizon
+                       * float(np.mean(np.maximum(arrival_hops[arrived], 1)))
+                       if arrived.any() else float("nan"))
   t0 = time.perf_counter()
   for s in pairs[:, 0]:
     scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
@@ -115,15 +129,28 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
                               "astar_phi": counted_seconds[m] / queries,
                               "dijkstra": scipy_seconds}[m],
         "seconds_per_query_python_search": counted_seconds[m] / queries,
+        "path_cost": float(np.mean([r.cost for r, k in zip(results[m], ok[m])
+                                    if k])) if ok[m].any() else None,
         "path_length": float(hops[ok[m]].mean()) if ok[m].any() else None,
         "path_length_common": float(hops[common].mean()) if common.any()
                               else None,
         "success_rate": float(ok[m].mean()), "queries": queries,
+        "timing_queries": timing_queries if m == "plan2vec_greedy"
+                          else queries,
         "edges": int(mat.nnz), "graph_build_seconds": build_seconds})
+  rows[0].update(
+      seconds_per_query_to_arrival=greedy_to_arrival,
+      horizon=horizon, timing_success_rate=float(arrived.mean()),
+      seconds_note=("seconds_per_query: one batched jitted walk of "
+                    f"{timing_queries} queries over the full horizon "
+                    f"({horizon} steps) / queries; seconds_per_query_to_"
+                    "arrival: its time per step x the mean hops to arrival "
+                    "of the successful walks"))
   by = {r["method"]: r for r in rows}
   log(f"[planning_cost] {n} nodes: expanded greedy "
       f"{by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
       f"{by['astar_phi']['expanded_per_query']:.0f} / Dijkstra "
       f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
-      f"{greedy_seconds:.2e} vs scipy Dijkstra {scipy_seconds:.2e}")
+      f"{greedy_seconds:.2e} ({greedy_to_arrival:.2e} to arrival) vs scipy "
+      f"Dijkstra {scipy_seconds:.2e}")
   return rows
