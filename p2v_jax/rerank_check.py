@@ -1,5 +1,8 @@
 """Candidates + rerank for the channel-stacked image metric, checked
-against exact all-pairs on a random subset of query rows.
+against exact all-pairs on a random subset of query rows. With
+`once_per_pair` both sides use the order-canonical score f(min(i, j),
+max(i, j)) (the stacked network is not symmetric), so recall measures the
+candidate stage alone.
 
 Scoring all N^2 pairs through a conv net that sees both frames is ~N^2 conv
 passes; instead pixel-space nearest neighbours (one matrix product per
@@ -51,9 +54,12 @@ def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
   n = ds.num_frames
   start = time.perf_counter()
   all_nodes = np.tile(np.arange(n, dtype=np.int32), (rows, 1))
-  exact_scores = score_pairs(metric, params, ds.obs,
-                             np.repeat(sample, n).astype(np.int32),
-                             all_nodes.reshape(-1)).reshape(rows, n)
+  first = np.repeat(sample, n).astype(np.int32)
+  second = all_nodes.reshape(-1)
+  if once_per_pair:  # the same order-canonical score f(min, max) as found
+    first, second = np.minimum(first, second), np.maximum(first, second)
+  exact_scores = score_pairs(metric, params, ds.obs, first,
+                             second).reshape(rows, n)
   exact_scores[np.arange(rows), sample] = np.inf  # no self-edges
   exact = nbr_lib.rerank(all_nodes, exact_scores, forced[sample],
                          num_neighbors=c.num_neighbors, radius=c.radius)
