@@ -32,6 +32,8 @@ _POOL = flags.DEFINE_integer("pool", 1, "Mean-pool frames by this factor "
                              "before the pixel-space candidate search.")
 _ONCE = flags.DEFINE_bool("once_per_pair", False, "Score a pair proposed "
                           "from both ends once.")
+_CHANNELS = flags.DEFINE_list("conv_channels", ["32", "64"],
+                              "Conv channels of the stacked network.")
 flags.mark_flags_as_required(["workdir"])
 
 
@@ -43,6 +45,7 @@ def main(argv):
   config.local_metric.steps = _STEPS.value
   config.data.n_rollouts = _N_ROLLOUTS.value
   config.graph.num_neighbors = _K.value
+  config.local_metric.conv_channels = tuple(int(c) for c in _CHANNELS.value)
   out = rerank_check.run(config, make_dataset(config), _WORKDIR.value,
                          _ROWS.value, _CANDIDATES.value, pool=_POOL.value,
                          once_per_pair=_ONCE.value)
