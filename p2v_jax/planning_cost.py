@@ -6,8 +6,9 @@ nearest observations, then scored by the metric: all pairs at 100 000 nodes
 would be 10^10 scores), and every node is embedded with the run's Phi. Then,
 per query, three planners:
 
-- `plan2vec_greedy`: 1-step greedy on ||Phi(n) - Phi(g)||; its time is the
-  batched jitted walk (`planning.greedy_walks`) divided by the queries;
+- `plan2vec_greedy`: 1-step greedy on ||Phi(n) - Phi(g)||; its time is one
+  jitted walk per query that stops on arrival (`single_walk`), and also a
+  batched full-horizon walk (`planning.greedy_walks`) divided by the queries;
 - `astar_phi`: A* with Phi as the heuristic (graph_search.astar);
 - `dijkstra`: the same search with no heuristic; its time is scipy's
   single-source Dijkstra on a prebuilt CSR, its count from graph_search.
@@ -18,9 +19,11 @@ in `clean-v1`; ground truth is read here to score, never to plan.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse.csgraph
@@ -34,6 +37,35 @@ from p2v_jax import planning
 from p2v_jax.data.dataset import TrajectoryDataset
 
 METHODS = ("plan2vec_greedy", "astar_phi", "dijkstra")
+
+
+@functools.partial(jax.jit, static_argnames=("max_steps",))
+def single_walk(graph: graph_lib.Graph, node_emb: jax.Array, pos: jax.Array,
+                start: jax.Array, goal: jax.Array, radius: float,
+                max_steps: int) -> tuple[jax.Array, jax.Array]:
+  """One greedy walk that stops on arrival: (last node, steps) int32 [].
+
+  Each step moves to the neighbour with the lowest ||Phi(n) - Phi(g)||;
+  arrival is the evaluator's done signal (true distance < radius), as an
+  environment would give it: the walk itself never reads `pos`.
+  """
+
+  def arrived(node):
+    return jnp.linalg.norm(pos[node] - pos[goal]) < radius
+
+  def cond(carry):
+    node, steps = carry
+    return (~arrived(node)) & (steps < max_steps)
+
+  def body(carry):
+    node, steps = carry
+    cand = graph.idx[node]
+    cost = jnp.where(graph.mask[node],
+                     jnp.linalg.norm(node_emb[cand] - node_emb[goal], axis=-1),
+                     jnp.inf)
+    return cand[jnp.argmin(cost)], steps + 1
+
+  return jax.lax.while_loop(cond, body, (start, jnp.int32(0)))
 
 
 def candidate_graph(config, metric, lm_params, ds: TrajectoryDataset,
@@ -101,6 +133,15 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
   for s in pairs[:, 0]:
     scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
   scipy_seconds = (time.perf_counter() - t0) / queries
+  # one query at a time, stopping on arrival: the latency of a single plan
+  emb32, pos32 = jnp.asarray(emb, jnp.float32), jnp.asarray(ds.pos)
+  one = lambda s, g: single_walk(graph, emb32, pos32, jnp.int32(s),
+                                 jnp.int32(g), radius, horizon)
+  jax.block_until_ready(one(*pairs[0]))
+  t0 = time.perf_counter()
+  for s, g in pairs:
+    jax.block_until_ready(one(s, g))
+  single_seconds = (time.perf_counter() - t0) / queries
 
   results = {m: [] for m in METHODS}
   counted_seconds = {m: 0.0 for m in METHODS}
@@ -125,7 +166,7 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
         "nodes": n, "method": m,
         "expanded_per_query": float(np.mean([r.expanded
                                              for r in results[m]])),
-        "seconds_per_query": {"plan2vec_greedy": greedy_seconds,
+        "seconds_per_query": {"plan2vec_greedy": single_seconds,
                               "astar_phi": counted_seconds[m] / queries,
                               "dijkstra": scipy_seconds}[m],
         "seconds_per_query_python_search": counted_seconds[m] / queries,
@@ -139,18 +180,21 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
                           else queries,
         "edges": int(mat.nnz), "graph_build_seconds": build_seconds})
   rows[0].update(
+      seconds_per_query_batched_full_horizon=greedy_seconds,
       seconds_per_query_to_arrival=greedy_to_arrival,
       horizon=horizon, timing_success_rate=float(arrived.mean()),
-      seconds_note=("seconds_per_query: one batched jitted walk of "
-                    f"{timing_queries} queries over the full horizon "
-                    f"({horizon} steps) / queries; seconds_per_query_to_"
-                    "arrival: its time per step x the mean hops to arrival "
-                    "of the successful walks"))
+      seconds_note=("seconds_per_query: one jitted walk per query "
+                    "(lax.while_loop) that stops on arrival, averaged over "
+                    f"the {queries} queries; seconds_per_query_batched_full_"
+                    f"horizon: one batched walk of {timing_queries} queries "
+                    f"over the full horizon ({horizon} steps) / queries; "
+                    "seconds_per_query_to_arrival: that walk's time per step "
+                    "x the mean hops to arrival of its successful walks"))
   by = {r["method"]: r for r in rows}
   log(f"[planning_cost] {n} nodes: expanded greedy "
       f"{by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
       f"{by['astar_phi']['expanded_per_query']:.0f} / Dijkstra "
       f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
-      f"{greedy_seconds:.2e} ({greedy_to_arrival:.2e} to arrival) vs scipy "
-      f"Dijkstra {scipy_seconds:.2e}")
+      f"{single_seconds:.2e} one by one ({greedy_seconds:.2e} batched full "
+      f"horizon) vs scipy Dijkstra {scipy_seconds:.2e}")
   return rows
