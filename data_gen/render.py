@@ -156,15 +156,19 @@ class TopDownRenderer:
     for begin in range(0, len(qpos), _CHUNK):
       chunk = qpos[begin:begin + _CHUNK]
       for k, pose in enumerate(chunk):
-        data.qpos[:] = pose
-        # mj_kinematics places bodies and geoms; mj_camlight moves cameras
-        # and lights. Without the latter the frame is stale.
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
+        self._place(data, pose)
         renderer.update_scene(data, self._camera)
         renderer.render(out=rgb[k])
       grey[begin:begin + len(chunk)] = rgb_to_grey(rgb[:len(chunk)])
     return grey
+
+  def _place(self, data: mujoco.MjData, pose: np.ndarray) -> None:
+    """Poses `data` for one frame (subclasses add what their model needs)."""
+    data.qpos[:] = pose
+    # mj_kinematics places bodies and geoms; mj_camlight moves cameras
+    # and lights. Without the latter the frame is stale.
+    mujoco.mj_kinematics(self._model, data)
+    mujoco.mj_camlight(self._model, data)
 
   def close(self) -> None:
     """Frees the GL context; render may not be called afterwards."""

@@ -124,8 +124,6 @@ FLOOR_HALF_THICKNESS = 0.005
 RENDER_SLICES = 12
 RENDER_STACKS = 6
 DEFAULT_IMAGE_SIZE = 64
-# Frames rendered per chunk of the RGB staging buffer.
-_CHUNK = 256
 _MAX_SAMPLE_TRIES = 10_000
 
 
@@ -353,7 +351,7 @@ def sample_wrapped_rope(rng: np.random.Generator) -> np.ndarray:
   raise RuntimeError("no valid wrapped rope found; check the scene constants")
 
 
-class RopeRenderer:
+class RopeRenderer(render_lib.TopDownRenderer):
   """Grey top-down frames of the rope scene posed by vertex positions.
 
   Uses its own MjData, so it never touches a simulation's state. The pose is
@@ -363,31 +361,14 @@ class RopeRenderer:
   """
 
   def __init__(self, model: mujoco.MjModel, image_size: int):
-    """Opens the GL context.
+    """Opens the GL context (see render.TopDownRenderer)."""
+    super().__init__(model, CAMERA, image_size)
 
-    Args:
-      model: compiled scene from build_model (its offscreen buffer is
-        raised to image_size when smaller).
-      image_size: frame side S in pixels, >= 1.
-
-    Raises:
-      ValueError: image_size < 1.
-      render_lib.RenderError: no offscreen GL context (names the packages).
-    """
-    if image_size < 1:
-      raise ValueError(f"image_size must be >= 1, got {image_size}")
-    self.image_size = int(image_size)
-    visual = model.vis.global_
-    visual.offwidth = max(visual.offwidth, self.image_size)
-    visual.offheight = max(visual.offheight, self.image_size)
-    self._model = model
-    self._data = mujoco.MjData(model)
-    self._camera = mujoco.MjvCamera()
-    self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
-    self._camera.fixedcamid = mujoco.mj_name2id(
-        model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA)
-    self._renderer = render_lib.open_renderer(model, self.image_size,
-                                              self.image_size)
+  def _place(self, data: mujoco.MjData, pose: np.ndarray) -> None:
+    data.qpos[:] = pose
+    mujoco.mj_kinematics(self._model, data)
+    mujoco.mj_flex(self._model, data)
+    mujoco.mj_camlight(self._model, data)
 
   def render(self, segments: np.ndarray) -> np.ndarray:
     """One frame per rope configuration.
@@ -402,32 +383,7 @@ class RopeRenderer:
     if segments.ndim != 3 or segments.shape[1:] != (N_VERTICES, 2):
       raise ValueError(f"segments must be [M, {N_VERTICES}, 2], got shape "
                        f"{segments.shape}")
-    qpos = vertices_to_qpos(segments)
-    size = self.image_size
-    grey = np.empty((len(qpos), size, size), np.uint8)
-    rgb = np.empty((min(_CHUNK, len(qpos)), size, size, 3), np.uint8)
-    model, data, renderer = self._model, self._data, self._renderer
-    for begin in range(0, len(qpos), _CHUNK):
-      chunk = qpos[begin:begin + _CHUNK]
-      for k, pose in enumerate(chunk):
-        data.qpos[:] = pose
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_flex(model, data)
-        mujoco.mj_camlight(model, data)
-        renderer.update_scene(data, self._camera)
-        renderer.render(out=rgb[k])
-      grey[begin:begin + len(chunk)] = render_lib.rgb_to_grey(rgb[:len(chunk)])
-    return grey
-
-  def close(self) -> None:
-    """Frees the GL context."""
-    self._renderer.close()
-
-  def __enter__(self) -> "RopeRenderer":
-    return self
-
-  def __exit__(self, *exc_info) -> None:
-    self.close()
+    return super().render(vertices_to_qpos(segments))
 
 
 def render_segments(segments: np.ndarray,
