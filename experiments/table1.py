@@ -40,6 +40,10 @@ _COST = flags.DEFINE_list(
     "(default 100,1000,10000 = 1k-100k nodes; smoke 100,300); empty: skip.")
 _COST_QUERIES = flags.DEFINE_integer("cost_queries", None,
                                      "Queries per graph (default 20; smoke 5).")
+_COST_EDGES = flags.DEFINE_list(
+    "cost_edges", ["unit", "score"], "Edge costs the planning-cost graphs "
+    "are searched under (unit: hops; score: the config's floored metric "
+    "scores); planning_cost.json holds the first.")
 flags.mark_flags_as_required(["workdir"])
 
 
@@ -62,7 +66,8 @@ def main(argv):
       sample_seeds=_ints(_SAMPLE_SEEDS.value, (0,) if smoke else (0, 1)),
       cost_rollouts=_ints(_COST.value, (100, 300) if smoke
                           else (100, 1000, 10000)),
-      cost_queries=_COST_QUERIES.value or (5 if smoke else 20))
+      cost_queries=_COST_QUERIES.value or (5 if smoke else 20),
+      cost_edges=tuple(_COST_EDGES.value))
   suite = suite_lib.Suite(spec, _WORKDIR.value, nav.get_config,
                           common.make_dataset, common.make_heldout,
                           common.dqn_run if spec.dqn else None)

@@ -36,13 +36,16 @@ class Csr:
   def from_graph(cls, graph: graph_lib.Graph) -> "Csr":
     src, dst, cost = graph_lib.edge_list(graph)
     n = graph.num_nodes
-    # duplicates (same src, dst) keep their cheapest cost
-    mat = scipy.sparse.coo_matrix((cost.astype(np.float64), (src, dst)),
-                                  shape=(n, n)).tocsr()
-    mat.sum_duplicates()
-    return cls(indptr=mat.indptr.astype(np.int64),
-               indices=mat.indices.astype(np.int32),
-               cost=mat.data.astype(np.float64))
+    # duplicates (same src, dst) keep their cheapest cost; scipy would sum
+    order = np.lexsort((cost, dst, src))
+    src, dst, cost = src[order], dst[order], cost[order]
+    first = np.ones(len(src), bool)
+    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+    src, dst, cost = src[first], dst[first], cost[first]
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    return cls(indptr=indptr, indices=dst.astype(np.int32),
+               cost=cost.astype(np.float64))
 
   def to_scipy(self) -> scipy.sparse.csr_matrix:
     n = self.num_nodes
@@ -94,10 +97,12 @@ def astar(csr: Csr, start: int, goal: int | np.ndarray,
   parent = np.full(n, -1, np.int64)
   closed = np.zeros(n, bool)
   expanded = 0
-  frontier = [(h[start], 0.0, start)]
+  # entries (f, -g, node): among equal f, the deeper node pops first
+  frontier = [(h[start], -0.0, start)]
   indptr, indices, cost = csr.indptr, csr.indices, csr.cost
   while frontier:
-    _, g_cost, node = heapq.heappop(frontier)
+    _, neg_g, node = heapq.heappop(frontier)
+    g_cost = -neg_g
     if closed[node]:
       continue
     closed[node] = True
@@ -115,8 +120,37 @@ def astar(csr: Csr, start: int, goal: int | np.ndarray,
     dist[nbrs] = new
     parent[nbrs] = node
     for f, g, m in zip((new + h[nbrs]).tolist(), new.tolist(), nbrs.tolist()):
-      heapq.heappush(frontier, (f, g, m))
+      heapq.heappush(frontier, (f, -g, m))
   return SearchResult([], float("inf"), expanded)
+
+
+def consistent_scale(csr: Csr, emb: np.ndarray) -> float:
+  """The largest alpha for which alpha * ||emb[n] - emb[g]|| is consistent
+  on every edge: min over edges of cost(u, v) / ||emb[u] - emb[v]||.
+
+  Args:
+    emb: float [N, D] node embeddings.
+  """
+  emb = np.asarray(emb, np.float64)
+  if emb.ndim != 2 or emb.shape[0] != csr.num_nodes:
+    raise ValueError(f"emb must have shape ({csr.num_nodes}, D), got "
+                     f"{emb.shape}")
+  src = np.repeat(np.arange(csr.num_nodes), np.diff(csr.indptr))
+  jump = np.linalg.norm(emb[src] - emb[csr.indices], axis=1)
+  moves = jump > 0
+  if not moves.any():
+    return float("inf")
+  return float(np.min(csr.cost[moves] / jump[moves]))
+
+
+def region_heuristic(emb: np.ndarray, goal: int, region: np.ndarray,
+                     scale: float) -> np.ndarray:
+  """h(n) = max(scale * ||emb[n] - emb[goal]|| - c, 0), float [N], with c
+  the largest such term inside `region` (bool [N]), so h is 0 on every node
+  that counts as arrival. Subtracting a constant and clipping at 0 keep a
+  consistent heuristic consistent."""
+  h = scale * np.linalg.norm(np.asarray(emb, np.float64) - emb[goal], axis=1)
+  return np.maximum(h - h[np.asarray(region, bool)].max(initial=0.0), 0.0)
 
 
 def greedy_descent(csr: Csr, start: int, goal: int | np.ndarray,

@@ -310,11 +310,14 @@ def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
   """Neighbours from scored candidates, in `search_neighbors`' layout.
 
   Keeps up to K candidates with score <= radius (lowest first), plus the
-  forced (trajectory) neighbours, which are always kept.
+  forced (trajectory) neighbours, which are always kept with their own
+  score (as in `select_neighbors`), or `radius` where they were not among
+  the candidates.
   """
   n, m = cand.shape
   k = num_neighbors
-  scores = np.where(scores <= radius, scores, np.inf)
+  raw_scores = np.asarray(scores, np.float32)
+  scores = np.where(raw_scores <= radius, raw_scores, np.inf)
   order = np.argsort(scores, axis=1, kind="stable")
   idx = np.take_along_axis(cand, order, 1)
   score = np.take_along_axis(scores, order, 1)
@@ -328,7 +331,7 @@ def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
         break
       if j not in keep:
         keep.append(int(j))
-    row_scores = dict(zip(idx[i].tolist(), score[i].tolist()))
+    row_scores = dict(zip(cand[i].tolist(), raw_scores[i].tolist()))
     out_idx[i, :len(keep)] = keep
     out_score[i, :len(keep)] = [row_scores.get(j, radius) for j in keep]
     out_valid[i, :len(keep)] = True

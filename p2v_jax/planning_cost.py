@@ -7,11 +7,22 @@ would be 10^10 scores), and every node is embedded with the run's Phi. Then,
 per query, three planners:
 
 - `plan2vec_greedy`: 1-step greedy on ||Phi(n) - Phi(g)||; its time is one
-  jitted walk per query that stops on arrival (`single_walk`), and also a
-  batched full-horizon walk (`planning.greedy_walks`) divided by the queries;
-- `astar_phi`: A* with Phi as the heuristic (graph_search.astar);
+  walk per query that stops on arrival, in numpy (`host_walk`); the same
+  walk jitted (`single_walk`) and a batched full-horizon walk
+  (`planning.greedy_walks`) are reported beside it;
+- `astar_phi`: A* with h(n) = alpha * ||Phi(n) - Phi(g)|| (graph_search.astar),
+  alpha calibrated on separate queries (`calibrate_scale`): the largest
+  scale whose paths cost at most (1 + tolerance) x Dijkstra's. Phi was
+  fitted to its own training graph, so on a graph of another density its
+  distances are off by a factor; unscaled Phi (alpha = 1) and the provably
+  consistent alpha are reported in the same row;
 - `dijkstra`: the same search with no heuristic; its time is scipy's
   single-source Dijkstra on a prebuilt CSR, its count from graph_search.
+
+Each graph is searched under two edge costs (`with_edge_cost`): "unit" (one
+per edge: path cost = path length in hops, so Dijkstra returns the shortest
+path) and "score" (the config's floored local-metric scores, what value
+iteration was trained on). Greedy never reads costs.
 
 Arrival is the evaluator's goal region (true distance < success radius), as
 in `clean-v1`; ground truth is read here to score, never to plan.
@@ -68,6 +79,61 @@ def single_walk(graph: graph_lib.Graph, node_emb: jax.Array, pos: jax.Array,
   return jax.lax.while_loop(cond, body, (start, jnp.int32(0)))
 
 
+def _optimal_costs(csr, pairs, regions) -> np.ndarray:
+  return np.array([graph_search.astar(csr, s, r).cost
+                   for (s, _), r in zip(pairs, regions)])
+
+
+def _astar_runs(csr, emb, pairs, regions, scale):
+  return [graph_search.astar(
+      csr, s, r, graph_search.region_heuristic(emb, g, r, scale))
+          for (s, g), r in zip(pairs, regions)]
+
+
+def _cost_ratio(runs, optimal: np.ndarray) -> float:
+  cost = np.array([r.cost for r in runs])
+  ok = np.isfinite(cost) & np.isfinite(optimal) & (optimal > 0)
+  return float(np.mean(cost[ok] / optimal[ok])) if ok.any() else float("nan")
+
+
+def calibrate_scale(csr: graph_search.Csr, emb: np.ndarray,
+                    pairs: np.ndarray, regions: list[np.ndarray],
+                    tolerance: float, steps_per_octave: int = 8,
+                    octaves: int = 6) -> tuple[float, list[dict[str, float]]]:
+  """The largest heuristic scale on a geometric grid whose A* paths on
+  `pairs` (int [Q, 2], calibration queries) cost on average at most
+  (1 + tolerance) x the optimum.
+
+  The grid starts at `graph_search.consistent_scale` (exact paths by
+  construction) and is bisected on the assumption that larger scales give
+  longer paths. Returns (scale, [{"scale", "path_cost_ratio",
+  "expanded_per_query"}] for every scale tried).
+  """
+  base = graph_search.consistent_scale(csr, emb)
+  grid = base * 2.0 ** (np.arange(steps_per_octave * octaves + 1)
+                        / steps_per_octave)
+  optimal = _optimal_costs(csr, pairs, regions)
+  tried: dict[int, dict[str, float]] = {}
+
+  def fits(i: int) -> bool:
+    if i not in tried:
+      runs = _astar_runs(csr, emb, pairs, regions, grid[i])
+      tried[i] = {"scale": float(grid[i]),
+                  "path_cost_ratio": _cost_ratio(runs, optimal),
+                  "expanded_per_query": float(np.mean([r.expanded
+                                                       for r in runs]))}
+    return tried[i]["path_cost_ratio"] <= 1.0 + tolerance
+
+  fits(0)  # exact by construction; measured for the record
+  lo, hi = 0, len(grid) - 1
+  if fits(hi):
+    lo = hi
+  while hi - lo > 1:
+    mid = (lo + hi) // 2
+    lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+  return float(grid[lo]), [tried[i] for i in sorted(tried)]
+
+
 def candidate_graph(config, metric, lm_params, ds: TrajectoryDataset,
                     num_candidates: int) -> graph_lib.Graph:
   """The learned graph over `ds` from `num_candidates` nearest observations
@@ -86,16 +152,137 @@ def candidate_graph(config, metric, lm_params, ds: TrajectoryDataset,
                                   c.cost_offset)
 
 
+def with_edge_cost(graph: graph_lib.Graph, edge_cost: str) -> graph_lib.Graph:
+  """`"score"`: the graph's own costs (the config's floored local-metric
+  scores); `"unit"`: one per edge, so a path's cost is its length in hops
+  and Dijkstra finds the shortest path."""
+  if edge_cost == "score":
+    return graph
+  if edge_cost == "unit":
+    return graph.replace(cost=jnp.where(graph.mask, 1.0, jnp.inf))
+  raise ValueError(f"edge_cost must be 'unit' or 'score', got {edge_cost!r}")
+
+
+def host_walk(csr: graph_search.Csr, emb: np.ndarray, pos: np.ndarray,
+              start: int, goal: int, radius: float,
+              max_steps: int) -> tuple[int, int]:
+  """One greedy walk on the host that stops on arrival: (last node, steps).
+
+  The same planner as `single_walk`, in numpy: each step computes
+  ||Phi(n) - Phi(g)|| for the current node's out-neighbours only. For one
+  query at a time on a CPU this beats a jitted while_loop, whose dispatch
+  and per-iteration overhead outweigh a 64-row distance.
+  """
+  node, steps = int(start), 0
+  goal_emb, goal_pos, r2 = emb[goal], pos[goal], radius * radius
+  indptr, indices = csr.indptr, csr.indices
+  while steps < max_steps:
+    gap = pos[node] - goal_pos
+    if gap @ gap < r2:
+      break
+    cand = indices[indptr[node]:indptr[node + 1]]
+    if not len(cand):
+      break
+    diff = emb[cand] - goal_emb
+    node = int(cand[np.argmin(np.einsum("ij,ij->i", diff, diff))])
+    steps += 1
+  return node, steps
+
+
+def _per_query(fn, pairs) -> float:
+  t0 = time.perf_counter()
+  for s, g in pairs:
+    fn(int(s), int(g))
+  return (time.perf_counter() - t0) / len(pairs)
+
+
+def _greedy_timings(graph, csr, emb, pos, pairs, timing_pairs, radius,
+                    horizon) -> dict[str, Any]:
+  """Seconds per query of Plan2Vec greedy, three ways (module docstring)."""
+  emb32, pos32 = np.asarray(emb, np.float32), np.asarray(pos, np.float32)
+  host = _per_query(lambda s, g: host_walk(csr, emb32, pos32, s, g, radius,
+                                           horizon), timing_pairs)
+  emb_j, pos_j = jnp.asarray(emb32), jnp.asarray(pos32)
+  one = lambda s, g: jax.block_until_ready(single_walk(
+      graph, emb_j, pos_j, jnp.int32(s), jnp.int32(g), radius, horizon))
+  one(*pairs[0])  # compile outside the timing
+  jit_single = _per_query(one, pairs)
+  walk = lambda: planning.greedy_walks(
+      graph, emb_j, jnp.asarray(timing_pairs[:, 0]),
+      jnp.asarray(timing_pairs[:, 1]), goal_cost=planning.embedding_cost,
+      horizon=horizon).block_until_ready()
+  walk()
+  t0 = time.perf_counter()
+  paths = np.asarray(walk())
+  batched = (time.perf_counter() - t0) / len(timing_pairs)
+  arrived, _ = planning.score_walks(paths, timing_pairs[:, 1], pos, radius)
+  return {
+      "seconds_per_query": host,
+      "seconds_per_query_jit_walk": jit_single,
+      "seconds_per_query_batched_full_horizon": batched,
+      "horizon": horizon, "timing_success_rate": float(arrived.mean()),
+      "seconds_note": (
+          "seconds_per_query: one numpy walk per query "
+          "(planning_cost.host_walk) that stops on arrival, over "
+          f"{len(timing_pairs)} queries; seconds_per_query_jit_walk: the "
+          "same walk jitted (lax.while_loop, single_walk), over "
+          f"{len(pairs)} queries; seconds_per_query_batched_full_horizon: "
+          f"one batched walk of {len(timing_pairs)} queries over the full "
+          f"horizon ({horizon} steps) / queries")}
+
+
+def _searches(csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
+              path_tolerance, log):
+  """Counted greedy / A* / Dijkstra on one costing of the graph."""
+  scale, calibration = calibrate_scale(csr, emb, calib_pairs, calib_regions,
+                                       path_tolerance)
+  log("[planning_cost]   heuristic scale "
+      f"{scale:.3g} (consistent {calibration[0]['scale']:.3g}; tried "
+      + ", ".join(f"{c['scale']:.3g}->{c['path_cost_ratio']:.3f}"
+                  for c in calibration) + ")")
+  results = {m: [] for m in METHODS}
+  seconds = {m: 0.0 for m in METHODS}
+  for (s, g), region in zip(pairs, regions):
+    h = np.linalg.norm(emb - emb[g], axis=1)
+    h_astar = graph_search.region_heuristic(emb, g, region, scale)
+    for m, fn in (
+        ("plan2vec_greedy",
+         lambda: graph_search.greedy_descent(csr, s, region, h, horizon)),
+        ("astar_phi", lambda: graph_search.astar(csr, s, region, h_astar)),
+        ("dijkstra", lambda: graph_search.astar(csr, s, region))):
+      t0 = time.perf_counter()
+      results[m].append(fn())
+      seconds[m] += time.perf_counter() - t0
+  optimal = np.array([r.cost for r in results["dijkstra"]])
+  unscaled = _astar_runs(csr, emb, pairs, regions, 1.0)
+  consistent = _astar_runs(csr, emb, pairs, regions, calibration[0]["scale"])
+  astar_extra = {
+      "heuristic_scale": scale, "path_tolerance": path_tolerance,
+      "path_cost_ratio": _cost_ratio(results["astar_phi"], optimal),
+      "calibration": calibration,
+      "consistent_scale": calibration[0]["scale"],
+      "consistent_expanded_per_query": float(np.mean(
+          [r.expanded for r in consistent])),
+      "consistent_path_cost_ratio": _cost_ratio(consistent, optimal),
+      "unscaled_expanded_per_query": float(np.mean(
+          [r.expanded for r in unscaled])),
+      "unscaled_path_cost_ratio": _cost_ratio(unscaled, optimal)}
+  return results, seconds, astar_extra
+
+
 def measure(config, run, ds: TrajectoryDataset, *, queries: int,
             num_candidates: int, seed: int, timing_queries: int = 1000,
+            path_tolerance: float = 0.01, edge_costs=("unit", "score"),
             log=print) -> list[dict[str, Any]]:
   """Rows {"nodes", "method", "expanded_per_query", "seconds_per_query",
-  "path_length", ...} for one graph size (`run`: pipeline.TrainedRun).
+  "path_length", "edge_cost", ...} for one graph size and each of
+  `edge_costs` (`run`: pipeline.TrainedRun).
 
-  The counted searches run `queries` pairs; Plan2Vec's batched greedy walk
-  is timed on `timing_queries` pairs (a batch amortises the per-step loop
-  overhead, as planning many queries at once would) and scipy's Dijkstra
-  on the first `queries` sources.
+  The counted searches run `queries` pairs. Plan2Vec greedy's latency is
+  timed on `timing_queries` pairs, scipy's Dijkstra on the first `queries`
+  sources. A*'s heuristic scale is calibrated on another `queries` pairs
+  to paths within `path_tolerance` of Dijkstra's. `path_length` is in hops,
+  `path_cost` in the row's edge cost.
   """
   start_time = time.perf_counter()
   graph = candidate_graph(config, run.metric, run.lm_params, ds,
@@ -105,96 +292,99 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
   emb = np.asarray(p2v_lib.embed_nodes(run.net, run.params,
                                        jnp.asarray(inputs)), np.float64)
   n = ds.num_frames
-  pairs = planning.test_pairs(n, queries, seed)
   radius, horizon = config.eval.success_radius, 4 * config.eval.horizon
-  csr = graph_search.Csr.from_graph(graph)
-  mat = csr.to_scipy()
-  log(f"[planning_cost] {n} nodes: graph {build_seconds:.1f}s, "
-      f"{mat.nnz} edges")
-
-  # Plan2Vec greedy: batched, jitted walks (compile outside the timing)
+  pairs = planning.test_pairs(n, queries, seed)
   timing_pairs = planning.test_pairs(n, timing_queries, seed + 1)
-  walk = lambda: planning.greedy_walks(
-      graph, jnp.asarray(emb, jnp.float32), jnp.asarray(timing_pairs[:, 0]),
-      jnp.asarray(timing_pairs[:, 1]), goal_cost=planning.embedding_cost,
-      horizon=horizon).block_until_ready()
-  walk()
-  t0 = time.perf_counter()
-  timing_paths = np.asarray(walk())
-  greedy_seconds = (time.perf_counter() - t0) / timing_queries
-  # The scan walks the whole horizon; a planner that stops on arrival (the
-  # evaluator's done signal, as in clean-v1) pays per step, for its hops.
-  arrived, arrival_hops = planning.score_walks(
-      timing_paths, timing_pairs[:, 1], ds.pos, radius)
-  greedy_to_arrival = (greedy_seconds / horizon
-                       * float(np.mean(np.maximum(arrival_hops[arrived], 1)))
-                       if arrived.any() else float("nan"))
-  t0 = time.perf_counter()
-  for s in pairs[:, 0]:
-    scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
-  scipy_seconds = (time.perf_counter() - t0) / queries
-  # one query at a time, stopping on arrival: the latency of a single plan
-  emb32, pos32 = jnp.asarray(emb, jnp.float32), jnp.asarray(ds.pos)
-  one = lambda s, g: single_walk(graph, emb32, pos32, jnp.int32(s),
-                                 jnp.int32(g), radius, horizon)
-  jax.block_until_ready(one(*pairs[0]))
-  t0 = time.perf_counter()
-  for s, g in pairs:
-    jax.block_until_ready(one(s, g))
-  single_seconds = (time.perf_counter() - t0) / queries
-
-  results = {m: [] for m in METHODS}
-  counted_seconds = {m: 0.0 for m in METHODS}
-  for s, g in pairs:
-    region = np.linalg.norm(ds.pos - ds.pos[g], axis=1) < radius
-    h = np.linalg.norm(emb - emb[g], axis=1)
-    for m, fn in (
-        ("plan2vec_greedy",
-         lambda: graph_search.greedy_descent(csr, s, region, h, horizon)),
-        ("astar_phi", lambda: graph_search.astar(csr, s, region, h)),
-        ("dijkstra", lambda: graph_search.astar(csr, s, region))):
-      t0 = time.perf_counter()
-      results[m].append(fn())
-      counted_seconds[m] += time.perf_counter() - t0
-  ok = {m: np.array([np.isfinite(r.cost) for r in results[m]])
-        for m in METHODS}
-  common = ok["plan2vec_greedy"] & ok["astar_phi"] & ok["dijkstra"]
+  calib_pairs = planning.test_pairs(n, queries, seed + 2)
+  regions_of = lambda qp: [np.linalg.norm(ds.pos - ds.pos[g], axis=1)
+                           < radius for _, g in qp]
+  regions, calib_regions = regions_of(pairs), regions_of(calib_pairs)
+  greedy = None
   rows = []
-  for m in METHODS:
-    hops = np.array([r.hops for r in results[m]], float)
-    rows.append({
-        "nodes": n, "method": m,
-        "expanded_per_query": float(np.mean([r.expanded
-                                             for r in results[m]])),
-        "seconds_per_query": {"plan2vec_greedy": single_seconds,
-                              "astar_phi": counted_seconds[m] / queries,
-                              "dijkstra": scipy_seconds}[m],
-        "seconds_per_query_python_search": counted_seconds[m] / queries,
-        "path_cost": float(np.mean([r.cost for r, k in zip(results[m], ok[m])
-                                    if k])) if ok[m].any() else None,
-        "path_length": float(hops[ok[m]].mean()) if ok[m].any() else None,
-        "path_length_common": float(hops[common].mean()) if common.any()
-                              else None,
-        "success_rate": float(ok[m].mean()), "queries": queries,
-        "timing_queries": timing_queries if m == "plan2vec_greedy"
-                          else queries,
-        "edges": int(mat.nnz), "graph_build_seconds": build_seconds})
-  rows[0].update(
-      seconds_per_query_batched_full_horizon=greedy_seconds,
-      seconds_per_query_to_arrival=greedy_to_arrival,
-      horizon=horizon, timing_success_rate=float(arrived.mean()),
-      seconds_note=("seconds_per_query: one jitted walk per query "
-                    "(lax.while_loop) that stops on arrival, averaged over "
-                    f"the {queries} queries; seconds_per_query_batched_full_"
-                    f"horizon: one batched walk of {timing_queries} queries "
-                    f"over the full horizon ({horizon} steps) / queries; "
-                    "seconds_per_query_to_arrival: that walk's time per step "
-                    "x the mean hops to arrival of its successful walks"))
-  by = {r["method"]: r for r in rows}
-  log(f"[planning_cost] {n} nodes: expanded greedy "
-      f"{by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
-      f"{by['astar_phi']['expanded_per_query']:.0f} / Dijkstra "
-      f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
-      f"{single_seconds:.2e} one by one ({greedy_seconds:.2e} batched full "
-      f"horizon) vs scipy Dijkstra {scipy_seconds:.2e}")
+  for edge_cost in edge_costs:
+    costed = with_edge_cost(graph, edge_cost)
+    csr = graph_search.Csr.from_graph(costed)
+    mat = csr.to_scipy()
+    log(f"[planning_cost] {n} nodes, {edge_cost} edge costs: graph "
+        f"{build_seconds:.1f}s, {mat.nnz} edges")
+    if greedy is None:  # greedy never reads costs: time it once
+      greedy = _greedy_timings(graph, csr, emb, ds.pos, pairs, timing_pairs,
+                               radius, horizon)
+    t0 = time.perf_counter()
+    for s in pairs[:, 0]:
+      scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
+    scipy_seconds = (time.perf_counter() - t0) / queries
+    results, seconds, astar_extra = _searches(
+        csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
+        path_tolerance, log)
+    ok = {m: np.array([np.isfinite(r.cost) for r in results[m]])
+          for m in METHODS}
+    common = ok["plan2vec_greedy"] & ok["astar_phi"] & ok["dijkstra"]
+    by = {}
+    for m in METHODS:
+      hops = np.array([r.hops for r in results[m]], float)
+      by[m] = {
+          "nodes": n, "method": m, "edge_cost": edge_cost,
+          "expanded_per_query": float(np.mean([r.expanded
+                                               for r in results[m]])),
+          "seconds_per_query": {"plan2vec_greedy": greedy["seconds_per_query"],
+                                "astar_phi": seconds[m] / queries,
+                                "dijkstra": scipy_seconds}[m],
+          "seconds_per_query_python_search": seconds[m] / queries,
+          "path_cost": float(np.mean([r.cost for r, k in
+                                      zip(results[m], ok[m]) if k]))
+                       if ok[m].any() else None,
+          "path_length": float(hops[ok[m]].mean()) if ok[m].any() else None,
+          "path_length_common": float(hops[common].mean()) if common.any()
+                                else None,
+          "success_rate": float(ok[m].mean()), "queries": queries,
+          "edges": int(mat.nnz), "graph_build_seconds": build_seconds}
+    by["plan2vec_greedy"].update(greedy, timing_queries=timing_queries)
+    by["astar_phi"].update(astar_extra)
+    rows += list(by.values())
+    log(f"[planning_cost] {n} nodes, {edge_cost} edge costs: expanded "
+        f"greedy {by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
+        f"{by['astar_phi']['expanded_per_query']:.0f} (path cost x"
+        f"{by['astar_phi']['path_cost_ratio']:.3f}) / Dijkstra "
+        f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
+        f"{greedy['seconds_per_query']:.2e} (jit walk "
+        f"{greedy['seconds_per_query_jit_walk']:.2e}) vs scipy Dijkstra "
+        f"{scipy_seconds:.2e}")
   return rows
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+  """A table per edge cost of `measure` rows (planning_cost.md)."""
+  out = []
+  for edge_cost in dict.fromkeys(r.get("edge_cost", "score") for r in rows):
+    out += [f"{edge_cost} edge costs:", "",
+            "| nodes | method | nodes expanded / query | seconds / query | "
+            "hops | path cost | path cost / Dijkstra's | success |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+      if r.get("edge_cost", "score") != edge_cost:
+        continue
+      seconds = f"{r['seconds_per_query']:.2e}"
+      if "seconds_per_query_jit_walk" in r:
+        seconds += f" (jit walk {r['seconds_per_query_jit_walk']:.1e})"
+      ratio = {"astar_phi": f"{r.get('path_cost_ratio', float('nan')):.3f}",
+               "dijkstra": "1"}.get(r["method"], "—")
+      fmt = lambda v: "—" if v is None else f"{v:.1f}"
+      out.append(f"| {r['nodes']} | {r['method']} | "
+                 f"{r['expanded_per_query']:.0f} | {seconds} | "
+                 f"{fmt(r['path_length'])} | {fmt(r['path_cost'])} | {ratio} "
+                 f"| {r['success_rate']:.2f} |")
+    out.append("")
+    for r in rows:
+      if r.get("edge_cost", "score") == edge_cost and r["method"] == \
+          "astar_phi" and "heuristic_scale" in r:
+        out.append(
+            f"- {r['nodes']} nodes: A* heuristic scale "
+            f"{r['heuristic_scale']:.3g} (tolerance "
+            f"{r['path_tolerance']:.0%}); consistent scale "
+            f"{r['consistent_scale']:.3g}: {r['consistent_expanded_per_query']:.0f}"
+            f" expanded, path x{r['consistent_path_cost_ratio']:.3f}; "
+            f"unscaled: {r['unscaled_expanded_per_query']:.0f} expanded, path "
+            f"x{r['unscaled_path_cost_ratio']:.3f}")
+    out.append("")
+  return "\n".join(out)

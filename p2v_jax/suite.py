@@ -5,6 +5,7 @@ efficiency sweep and the planning-cost sweep, resumable, into one folder.
   DIR/runs/sample/open_room_state_n<R>/seed<k>/   Plan2Vec at R rollouts
   DIR/runs/dqn/<name>.json              one DQN run each
   DIR/table1.json, table1.md, sample_efficiency.json, planning_cost.json
+  DIR/planning_cost_all.json, .md       planning cost under every edge cost
   DIR/figures/                          Fig. 4, Fig. 6 left / centre / right
 
 A finished piece (its results file exists) is read back, never recomputed,
@@ -44,6 +45,8 @@ class SuiteSpec:
   cost_rollouts: tuple[int, ...] = (100, 1000, 10000)
   cost_queries: int = 20
   cost_candidates: int = 64
+  # planning_cost.json holds the first; planning_cost_all.json every one
+  cost_edges: tuple[str, ...] = ("unit", "score")
   baselines: tuple[str, ...] = ("sptm_1step", "sptm_full", "vae", "random",
                                 "oracle")
 
@@ -161,27 +164,36 @@ class Suite:
 
   def planning_cost(self) -> list[dict[str, Any]]:
     """Graphs of growing size with the open_room state seed-0 run's local
-    metric and Phi (trained on its own dataset)."""
+    metric and Phi (trained on its own dataset), searched under each of
+    `spec.cost_edges`; returns the rows of the first."""
     s = self.spec
-    path = os.path.join(self.workdir, "planning_cost.json")
-    rows = _read_json(path) or []
+    all_path = os.path.join(self.workdir, "planning_cost_all.json")
+    rows = [r for r in _read_json(all_path) or [] if "edge_cost" in r]
     config = self.config("open_room", "state", s.seeds[0])
     run_dir = os.path.join(self.workdir, "runs", "open_room_state",
                            f"seed{s.seeds[0]}")
     self.pipeline_run(config, run_dir, "planning-cost source run")
     trained = pipeline.load_trained(config, run_dir)
+    main = lambda: [r for r in rows if r["edge_cost"] == s.cost_edges[0]]
     for n in s.cost_rollouts:
       data_config = self.config("open_room", "state", 1000 + n, n_rollouts=n)
       nodes = n * data_config.data.rollout_len
-      if any(r["nodes"] == nodes for r in rows):
+      have = {r["edge_cost"] for r in rows if r["nodes"] == nodes}
+      if have >= set(s.cost_edges):
         continue
+      rows = [r for r in rows if r["nodes"] != nodes]
       ds = self.make_dataset(data_config)
       rows += planning_cost.measure(
           config, trained, ds, queries=s.cost_queries,
           num_candidates=s.cost_candidates, seed=config.eval.seed,
-          log=_log)
-      table_lib.dump(path, rows)  # after each size: resumable
-    return rows
+          edge_costs=s.cost_edges, log=_log)
+      table_lib.dump(all_path, rows)  # after each size: resumable
+      table_lib.dump(os.path.join(self.workdir, "planning_cost.json"),
+                     main())
+    table_lib.dump(os.path.join(self.workdir, "planning_cost.json"), main())
+    pipeline.atomic_write_text(os.path.join(self.workdir, "planning_cost.md"),
+                               planning_cost.markdown(rows))
+    return main()
 
   def figures(self, runs, sample_rows, cost_rows) -> None:
     from p2v_jax import table1_figures as figs  # pylint: disable=import-outside-toplevel

@@ -83,9 +83,10 @@ def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
 
 def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
   """Fig. 6 right: nodes expanded and seconds per query against graph
-  size, log-log."""
-  fig = _new_figure(figsize=(9, 3.6))
-  axes = fig.subplots(1, 2)
+  size (log-log), and on the largest graph A*'s expansions against its
+  path length over Dijkstra's for each heuristic scale tried."""
+  fig = _new_figure(figsize=(13, 3.6))
+  axes = fig.subplots(1, 3)
   for method in ("plan2vec_greedy", "astar_phi", "dijkstra"):
     sel = sorted((r for r in rows if r["method"] == method),
                  key=lambda r: r["nodes"])
@@ -103,5 +104,26 @@ def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
     ax.set_xlabel("graph nodes")
     ax.set_ylabel(label)
     ax.legend(fontsize=8)
-  axes[1].set_title("greedy: batched jit walk; dijkstra: scipy", fontsize=8)
+  axes[1].set_title("greedy: one walk per query; dijkstra: scipy",
+                    fontsize=8)
+  astar = [r for r in rows if r["method"] == "astar_phi"
+           and r.get("calibration")]
+  if astar:
+    big = max(astar, key=lambda r: r["nodes"])
+    dij = next(r for r in rows if r["method"] == "dijkstra"
+               and r["nodes"] == big["nodes"])
+    cal = sorted(big["calibration"], key=lambda c: c["scale"])
+    ax = axes[2]
+    ax.plot([c["path_cost_ratio"] for c in cal],
+            [c["expanded_per_query"] for c in cal], "o-",
+            label="A*, heuristic scale grid")
+    ax.plot([1.0], [dij["expanded_per_query"]], "s", label="dijkstra")
+    ax.axvline(1.0 + big["path_tolerance"], color="0.6", ls="--", lw=1,
+               label=f"tolerance {big['path_tolerance']:.0%}")
+    ax.set_yscale("log")
+    ax.set_xlabel("path cost / Dijkstra's (calibration queries)")
+    ax.set_ylabel("nodes expanded per query")
+    ax.set_title(f"{big['nodes']} nodes, {big.get('edge_cost', '')} edge "
+                 "costs", fontsize=8)
+    ax.legend(fontsize=8)
   _save(fig, path)

@@ -7,6 +7,7 @@ import scipy.sparse.csgraph
 from p2v_jax import eval_metrics
 from p2v_jax import graph as graph_lib
 from p2v_jax import graph_search
+from p2v_jax import planning_cost
 
 
 def graph_from_edges(n, edges, k=3):
@@ -33,6 +34,17 @@ def test_dijkstra_counts_expansions_by_hand():
   assert res.cost == pytest.approx(3.0)
   # pops 0 | 1, 5 | 2, 6 | 3 (ties at cost 3 break on node id: 3 before 7)
   assert res.expanded == 6
+
+
+def test_csr_keeps_the_cheapest_of_duplicate_edges():
+  idx = np.array([[1, 1, 2], [0, 0, 0], [0, 0, 0]], np.int32)
+  score = np.array([[0.7, 0.3, 0.9], [0.5, 0, 0], [0.4, 0, 0]], np.float32)
+  valid = np.array([[1, 1, 1], [1, 0, 0], [1, 0, 0]], bool)
+  csr = graph_search.Csr.from_graph(
+      graph_lib.from_neighbors(idx, score, valid, min_cost=0.0))
+  np.testing.assert_array_equal(csr.indptr, [0, 2, 3, 4])
+  np.testing.assert_array_equal(csr.indices, [1, 2, 0, 0])
+  np.testing.assert_allclose(csr.cost, [0.3, 0.9, 0.5, 0.4], rtol=1e-6)
 
 
 def test_astar_with_exact_heuristic_expands_only_the_path():
@@ -64,6 +76,71 @@ def test_astar_cost_matches_scipy_on_a_random_graph():
     res = graph_search.astar(csr, 0, goal)
     assert res.cost == pytest.approx(ref[goal]) if np.isfinite(
         ref[goal]) else res.cost == np.inf
+
+
+def geometric_graph(n=120, k=8, stretch=(1.0, 1.0), seed=0):
+  """k-nearest-neighbour graph of uniform points in the unit square, edge
+  cost = Euclidean length x a random factor in `stretch`."""
+  rng = np.random.default_rng(seed)
+  pos = rng.random((n, 2))
+  d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+  idx = np.argsort(d, axis=1)[:, 1:k + 1].astype(np.int32)
+  length = np.take_along_axis(d, idx, axis=1)
+  score = (length * rng.uniform(*stretch, length.shape)).astype(np.float32)
+  graph = graph_lib.from_neighbors(idx, score, np.ones_like(idx, bool),
+                                   min_cost=0.0)
+  return graph_search.Csr.from_graph(graph), pos
+
+
+def test_consistent_scale_by_hand():
+  # 0 -(1)- 1 -(2)- 2 with embeddings 0, 2, 3: ratios 1/2 and 2/1
+  graph = graph_from_edges(3, [(0, 1), (1, 2)])
+  csr = graph_search.Csr.from_graph(graph)
+  csr = graph_search.Csr(csr.indptr, csr.indices,
+                         np.array([1.0, 1.0, 2.0, 2.0]))
+  emb = np.array([[0.0], [2.0], [3.0]])
+  assert graph_search.consistent_scale(csr, emb) == pytest.approx(0.5)
+  with pytest.raises(ValueError, match="emb"):
+    graph_search.consistent_scale(csr, emb[:2])
+
+
+def test_region_heuristic_is_zero_on_the_region_and_keeps_order():
+  emb = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [0.5, 0.0]])
+  region = np.array([True, False, False, True])
+  h = graph_search.region_heuristic(emb, 0, region, scale=2.0)
+  np.testing.assert_allclose(h, [0.0, 1.0, 5.0, 0.0])
+
+
+def test_consistent_scale_makes_astar_optimal_with_fewer_expansions():
+  csr, pos = geometric_graph(stretch=(1.0, 3.0))
+  emb = pos @ np.array([[1.5, 0.2], [-0.3, 0.8]])  # a distorted map
+  scale = graph_search.consistent_scale(csr, emb)
+  expanded = {"astar": 0, "dijkstra": 0}
+  for start, goal in [(0, 50), (3, 77), (10, 119), (42, 7)]:
+    region = np.linalg.norm(pos - pos[goal], axis=1) < 0.05
+    h = graph_search.region_heuristic(emb, goal, region, scale)
+    best = graph_search.astar(csr, start, region)
+    res = graph_search.astar(csr, start, region, h)
+    assert res.cost == pytest.approx(best.cost)
+    expanded["astar"] += res.expanded
+    expanded["dijkstra"] += best.expanded
+  assert expanded["astar"] < expanded["dijkstra"]
+
+
+def test_calibrate_scale_keeps_paths_within_tolerance():
+  csr, pos = geometric_graph(stretch=(1.0, 3.0), seed=1)
+  pairs = np.array([(0, 60), (5, 90), (17, 33), (80, 2), (44, 111)])
+  regions = [np.linalg.norm(pos - pos[g], axis=1) < 0.05 for _, g in pairs]
+  scale, tried = planning_cost.calibrate_scale(csr, pos, pairs, regions,
+                                               tolerance=0.02)
+  assert tried[0]["scale"] == pytest.approx(
+      graph_search.consistent_scale(csr, pos))
+  assert tried[0]["path_cost_ratio"] == pytest.approx(1.0)
+  feasible = [t["scale"] for t in tried if t["path_cost_ratio"] <= 1.02]
+  assert scale == max(feasible) and scale > tried[0]["scale"]
+  chosen = next(t for t in tried if t["scale"] == scale)
+  assert chosen["expanded_per_query"] < tried[0]["expanded_per_query"]
+  assert any(t["path_cost_ratio"] > 1.02 for t in tried)
 
 
 def test_greedy_descent_follows_the_heuristic():

@@ -89,8 +89,15 @@ def test_rerank_keeps_forced_and_best_under_radius():
   forced = np.array([[3, -1], [-1, -1]], np.int32)
   out = neighbors.rerank(cand, scores, forced, num_neighbors=3, radius=1.0)
   assert set(out["idx"][0][out["valid"][0]]) == {3, 2, 1}
+  # a forced neighbour keeps its own score, even above the radius
+  row0 = dict(zip(out["idx"][0].tolist(), out["score"][0].tolist()))
+  assert row0[3] == pytest.approx(1.7) and row0[2] == pytest.approx(0.2)
   assert list(out["idx"][1][out["valid"][1]]) == [3, 0]
   assert out["idx"][1][2] == 1 and not out["valid"][1][2]
+  # one that was not a candidate gets the radius
+  out = neighbors.rerank(cand[:1], scores[:1], np.array([[4, -1]], np.int32),
+                         num_neighbors=3, radius=1.0)
+  assert out["idx"][0][0] == 4 and out["score"][0][0] == pytest.approx(1.0)
 
 
 def test_edge_recall_by_hand():

@@ -72,6 +72,18 @@ def test_table1_smoke_end_to_end(tmp_path):
   assert {(r["nodes"], r["method"]) for r in cost} == {
       (n, m) for n in (300, 600)
       for m in ("plan2vec_greedy", "astar_phi", "dijkstra")}
+  assert {r["edge_cost"] for r in cost} == {"unit"}
+  every = json.loads((out / "planning_cost_all.json").read_text())
+  assert {r["edge_cost"] for r in every} == {"unit", "score"}
+  text = (out / "planning_cost.md").read_text()
+  assert "unit edge costs:" in text and "score edge costs:" in text
+  astar = [r for r in every if r["method"] == "astar_phi"]
+  for r in astar:
+    assert r["heuristic_scale"] >= r["consistent_scale"]
+  # the consistent scale is exact (nan: no query with a path of cost > 0)
+  exact = [r["consistent_path_cost_ratio"] for r in astar
+           if r["consistent_path_cost_ratio"] == r["consistent_path_cost_ratio"]]
+  assert exact and exact == pytest.approx([1.0] * len(exact))
   for name in ("fig4_vae_vs_plan2vec.png",
                "fig6_left_success_vs_plan_length.png",
                "fig6_centre_sample_efficiency.png",
