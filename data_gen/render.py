@@ -152,7 +152,7 @@ class TopDownRenderer:
     size = self.image_size
     grey = np.empty((len(qpos), size, size), np.uint8)
     rgb = np.empty((min(_CHUNK, len(qpos)), size, size, 3), np.uint8)
-    model, data, renderer = self._model, self._data, self._renderer
+    data, renderer = self._data, self._renderer
     for begin in range(0, len(qpos), _CHUNK):
       chunk = qpos[begin:begin + _CHUNK]
       for k, pose in enumerate(chunk):
