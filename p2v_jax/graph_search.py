@@ -97,12 +97,10 @@ def astar(csr: Csr, start: int, goal: int | np.ndarray,
   parent = np.full(n, -1, np.int64)
   closed = np.zeros(n, bool)
   expanded = 0
-  # entries (f, -g, node): among equal f, the deeper node pops first
-  frontier = [(h[start], -0.0, start)]
+  frontier = [(h[start], 0.0, start)]
   indptr, indices, cost = csr.indptr, csr.indices, csr.cost
   while frontier:
-    _, neg_g, node = heapq.heappop(frontier)
-    g_cost = -neg_g
+    _, g_cost, node = heapq.heappop(frontier)
     if closed[node]:
       continue
     closed[node] = True
@@ -120,7 +118,7 @@ def astar(csr: Csr, start: int, goal: int | np.ndarray,
     dist[nbrs] = new
     parent[nbrs] = node
     for f, g, m in zip((new + h[nbrs]).tolist(), new.tolist(), nbrs.tolist()):
-      heapq.heappush(frontier, (f, -g, m))
+      heapq.heappush(frontier, (f, g, m))
   return SearchResult([], float("inf"), expanded)
 
 
