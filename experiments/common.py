@@ -65,16 +65,18 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
   Plan2Vec dataset: a state local metric trained, as the pipeline trains
   it, on n_rollouts x 10 passive frames is the reward (reached when
   f(s', g) <= reach_threshold); DQN gets n_rollouts x 10 environment steps;
-  greedy evaluation uses the environment's own success (true distance).
-  `env_steps` overrides the budget (smoke runs).
+  greedy evaluation uses the environment's own success (true distance) on
+  Plan2Vec's test pairs of the same dataset (`success_rate`) and on
+  free-space starts and goals (`success_rate_free_space`). `env_steps`
+  overrides the budget (smoke runs).
 
-  Returns {"success_rate", "env_steps", "local_metric_accuracy", "updates",
-  "train_reached"}.
+  Returns {"success_rate", "success_rate_free_space", "test_pairs",
+  "env_steps", "local_metric_accuracy", "updates", "train_reached"}.
   """
   import os  # pylint: disable=import-outside-toplevel
   from data_gen import nav_env  # pylint: disable=import-outside-toplevel
   from experiments.configs import nav  # pylint: disable=import-outside-toplevel
-  from p2v_jax import dqn, pipeline  # pylint: disable=import-outside-toplevel
+  from p2v_jax import dqn, evaluation, pipeline  # pylint: disable=import-outside-toplevel
   from p2v_jax.metrics import MetricWriter  # pylint: disable=import-outside-toplevel
   config = nav.get_config(f"{layout}_state")
   config.seed, config.data.n_rollouts, config.quiet = seed, n_rollouts, True
@@ -95,9 +97,20 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
   q, log = dqn.train_dqn(env, reached, env_steps=env_steps, seed=seed,
                          updates_per_step=updates_per_step, quiet=not smoke)
   episodes = 100 if smoke else config.eval.episodes
-  success = dqn.evaluate_dqn(nav_env.NavEnv(layout, episodes, seed=0), q,
-                             episodes=episodes, horizon=config.eval.horizon,
-                             seed=config.eval.seed)
-  return {"success_rate": float(success), "env_steps": env_steps,
+  radius = config.eval.success_radius
+  eval_env = nav_env.NavEnv(layout, episodes, seed=0, success_radius=radius)
+  # Plan2Vec's test pairs on this dataset (clean-v1): start and goal at the
+  # true positions of the pair's nodes (ground truth, for evaluation only)
+  pairs = evaluation.evaluation_pairs(config.eval, ds, ds.pos, radius)
+  pairs = pairs[:episodes]
+  success = dqn.evaluate_dqn(eval_env, q, horizon=config.eval.horizon,
+                             starts=ds.pos[pairs[:, 0]],
+                             goals=ds.pos[pairs[:, 1]])
+  free_space = dqn.evaluate_dqn(eval_env, q, episodes=episodes,
+                                horizon=config.eval.horizon,
+                                seed=config.eval.seed)
+  return {"success_rate": float(success),
+          "success_rate_free_space": float(free_space),
+          "test_pairs": len(pairs), "env_steps": env_steps,
           "local_metric_accuracy": accuracy["accuracy"],
           "updates": log[-1]["updates"], "train_reached": log[-1]["reached"]}

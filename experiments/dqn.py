@@ -7,8 +7,9 @@ For each (n_rollouts, seed): generate n_rollouts x 10 passive frames, train
 the state local metric on them as the pipeline does, then train a
 goal-conditioned DQN with n_rollouts x 10 environment steps whose reward is
 that learned metric (reached: f(s', g) <= --reach_threshold), and evaluate
-it greedily with the environment's true-distance success (< 0.04, 500
-episodes of 50 steps). Rows go to DIR/dqn.json (written atomically; rows
+it greedily with the environment's true-distance success (< 0.04, 50
+steps) on Plan2Vec's 500 test pairs of the same dataset (success_rate) and
+on 500 free-space starts and goals (success_rate_free_space). Rows go to DIR/dqn.json (written atomically; rows
 already there are not recomputed). --smoke shrinks every stage (first seed,
 first two n_rollouts, at most 200 env steps) to run in under a minute.
 """

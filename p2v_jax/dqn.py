@@ -405,19 +405,34 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
 
 
 def evaluate_dqn(env, q: QFunction, episodes: int = 500, horizon: int = 50,
-                 seed: int = 2024) -> float:
+                 seed: int = 2024, starts: np.ndarray | None = None,
+                 goals: np.ndarray | None = None) -> float:
   """Greedy (epsilon 0) success rate under the environment's success signal.
 
-  Starts and goals are drawn from `np.random.default_rng(seed)`; an episode
-  ends as soon as `env.success` holds, unfinished ones are failures.
+  Starts and goals are drawn from `np.random.default_rng(seed)`, or are the
+  given `starts` / `goals` (float [E, 2], e.g. a pipeline run's test pairs;
+  `episodes` is then E). An episode ends as soon as `env.success` holds;
+  unfinished ones are failures.
   """
+  if (starts is None) != (goals is None):
+    raise ValueError("give both starts and goals, or neither")
+  if starts is not None:
+    starts, goals = np.asarray(starts), np.asarray(goals)
+    if starts.ndim != 2 or starts.shape != goals.shape:
+      raise ValueError(f"starts and goals must be [E, D] alike, got "
+                       f"{starts.shape} and {goals.shape}")
+    episodes = len(starts)
   act = make_act(q.net, env.num_actions)
   rng = np.random.default_rng(seed)
   key = jax.random.key(0)
   successes = 0
   for lo in range(0, episodes, env.num_envs):
-    obs, goal = env.reset(rng=rng)
     live = np.arange(env.num_envs) < episodes - lo
+    if starts is None:
+      obs, goal = env.reset(rng=rng)
+    else:  # the last batch is padded with its first pair, not scored
+      take = np.where(live, lo + np.arange(env.num_envs), lo)
+      obs, goal = env.reset(starts=starts[take], goals=goals[take])
     done = env.success(obs, goal) & live
     for _ in range(horizon):
       active = live & ~done

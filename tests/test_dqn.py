@@ -34,6 +34,8 @@ class GridEnv:
     rng = self._rng if rng is None else rng
     self._pos = rng.integers(0, SIZE, (self.num_envs, 2))
     self._goal = rng.integers(0, SIZE, (self.num_envs, 2))
+    if starts is not None:
+      self._pos, self._goal = np.asarray(starts), np.asarray(goals)
     return self._pos.astype(np.float32), self._goal.astype(np.float32)
 
   def step(self, actions, active=None):
@@ -202,6 +204,21 @@ def test_dqn_learns_the_grid_and_is_deterministic():
   for a, b in zip(jax.tree_util.tree_leaves(q.params),
                   jax.tree_util.tree_leaves(q_again.params)):
     np.testing.assert_array_equal(a, b)
+
+
+def test_evaluate_dqn_on_given_pairs_pads_the_last_batch():
+  q, _ = dqn.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
+                       seed=0, **GRID_KW)
+  starts = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [4, 4]], np.float32)
+  goals = starts.copy()
+  goals[[1, 3]] = [[6, 6], [0, 6]]  # two far goals, three already reached
+  # horizon 0: only the pairs that start inside the goal succeed; 5 pairs on
+  # 4 envs, so the padded slot of the second batch must not count
+  rate = dqn.evaluate_dqn(GridEnv(4, seed=1), q, horizon=0, starts=starts,
+                          goals=goals)
+  assert rate == pytest.approx(3 / 5)
+  with pytest.raises(ValueError, match="both"):
+    dqn.evaluate_dqn(GridEnv(4, seed=1), q, starts=starts)
 
 
 def test_budget_is_exact_and_counts_only_taken_steps():
