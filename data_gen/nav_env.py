@@ -10,7 +10,9 @@ data_gen.navigation draws its rollout starts (`Layout.sample_free`).
 Observations are the agent position (x, y) as float32. The environment is the
 simulator, so it knows positions: `success` is its own success signal (true
 distance below SUCCESS_RADIUS, as `info.success` in the original), meant for
-evaluation only; a learner gets its reward from elsewhere.
+evaluation only; a learner gets its reward from elsewhere. ImageNavEnv
+renders the agents' frames instead and passes them through a featurizer
+(e.g. a trained local metric's encoder).
 """
 
 from __future__ import annotations
@@ -128,3 +130,62 @@ class NavEnv:
     obs = np.asarray(obs, np.float64)
     goal = np.asarray(goal, np.float64)
     return np.linalg.norm(obs - goal, axis=-1) < self.success_radius
+
+
+class ImageNavEnv:
+  """A NavEnv seen through the top-down camera (for a DQN on image input).
+
+  Every observation is `featurize(frames)`: the agents' frames, rendered as
+  data_gen.navigation renders a dataset (render_positions), mapped to
+  float32 [B, D] vectors (e.g. a trained local metric's conv features).
+  Goals are the features of the goal position's frame. `success` still
+  compares true positions (the simulator's own signal, for evaluation),
+  whatever it is passed.
+  """
+
+  num_actions = NavEnv.num_actions
+
+  def __init__(self, layout: layouts_lib.Layout | str, num_envs: int,
+               seed: int, featurize, image_size: int,
+               success_radius: float = SUCCESS_RADIUS):
+    """Builds the scene and its camera.
+
+    Args:
+      layout, num_envs, seed, success_radius: as NavEnv.
+      featurize: uint8 [B, S, S] frames -> float32 [B, D].
+      image_size: frame side S in pixels.
+    """
+    self.env = NavEnv(layout, num_envs, seed, success_radius)
+    self.num_envs = num_envs
+    self._featurize = featurize
+    self._renderer = navigation.open_renderer(self.env._model, image_size)  # pylint: disable=protected-access
+    self._goal_pos = self.env.observation()
+
+  def frames(self, positions: np.ndarray) -> np.ndarray:
+    """uint8 [B, S, S] frames with the agents at `positions` [B, 2]."""
+    return self._renderer.render(np.asarray(positions, np.float64))
+
+  def _observe(self, positions: np.ndarray) -> np.ndarray:
+    return np.asarray(self._featurize(self.frames(positions)), np.float32)
+
+  def reset(self, starts: np.ndarray | None = None,
+            goals: np.ndarray | None = None,
+            rng: np.random.Generator | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """As NavEnv.reset; returns (features [B, D], goal features [B, D])."""
+    pos, goal = self.env.reset(starts, goals, rng)
+    self._goal_pos = goal
+    return self._observe(pos), self._observe(goal)
+
+  def step(self, actions: np.ndarray,
+           active: np.ndarray | None = None) -> np.ndarray:
+    """As NavEnv.step; returns features [B, D]."""
+    return self._observe(self.env.step(actions, active))
+
+  def success(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """True distance of the agents to their goals < radius, bool [B]."""
+    del obs, goal  # features: the simulator scores true positions
+    return self.env.success(self.env.observation(), self._goal_pos)
+
+  def close(self) -> None:
+    self._renderer.close()

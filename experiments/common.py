@@ -58,27 +58,33 @@ def nav_data_config(layout: str, n_rollouts: int, seed: int,
 
 
 def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
-            env_steps: int | None = None,
+            obs: str = "state", env_steps: int | None = None,
             reach_threshold: float = 1.0, num_envs: int = 8,
             updates_per_step: float = 1.0, smoke: bool = False) -> dict:
   """DQN baseline (paper Fig. 6 centre) with as much experience as a
-  Plan2Vec dataset: a state local metric trained, as the pipeline trains
-  it, on n_rollouts x 10 passive frames is the reward (reached when
-  f(s', g) <= reach_threshold); DQN gets n_rollouts x 10 environment steps;
-  greedy evaluation uses the environment's own success (true distance) on
+  Plan2Vec dataset: a local metric trained, as the pipeline trains it, on
+  n_rollouts x 10 passive frames is the reward (reached when f(s', g) <=
+  reach_threshold); DQN gets n_rollouts x 10 environment steps; greedy
+  evaluation uses the environment's own success (true distance) on
   Plan2Vec's test pairs of the same dataset (`success_rate`) and on
   free-space starts and goals (`success_rate_free_space`). `env_steps`
   overrides the budget (smoke runs).
+
+  With obs="image" the agent sees rendered frames through the trained
+  siamese local metric's conv encoder (frozen; the features Phi reads for
+  images), and the reward is that metric on those features.
 
   Returns {"success_rate", "success_rate_free_space", "test_pairs",
   "env_steps", "local_metric_accuracy", "updates", "train_reached"}.
   """
   import os  # pylint: disable=import-outside-toplevel
+  import numpy as np  # pylint: disable=import-outside-toplevel
   from data_gen import nav_env  # pylint: disable=import-outside-toplevel
   from experiments.configs import nav  # pylint: disable=import-outside-toplevel
   from p2v_jax import dqn, evaluation, pipeline  # pylint: disable=import-outside-toplevel
+  from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
   from p2v_jax.metrics import MetricWriter  # pylint: disable=import-outside-toplevel
-  config = nav.get_config(f"{layout}_state")
+  config = nav.get_config(f"{layout}_{obs}")
   config.seed, config.data.n_rollouts, config.quiet = seed, n_rollouts, True
   if smoke:
     config.local_metric.steps = 200
@@ -89,16 +95,31 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
   metric, lm_params, accuracy = pipeline.train_local_metric(
       config, pipeline.without_ground_truth(ds), workdir,
       MetricWriter(os.path.join(workdir, "metrics.jsonl")))
-
-  def reached(obs, goal):
-    return metric.scores(lm_params, obs, goal) <= reach_threshold
-
-  env = nav_env.NavEnv(layout, num_envs, seed=10_000 + seed)
-  q, log = dqn.train_dqn(env, reached, env_steps=env_steps, seed=seed,
-                         updates_per_step=updates_per_step, quiet=not smoke)
   episodes = 100 if smoke else config.eval.episodes
   radius = config.eval.success_radius
-  eval_env = nav_env.NavEnv(layout, episodes, seed=0, success_radius=radius)
+  if obs == "image":
+    def featurize(frames):
+      return np.asarray(neighbors.encode_all(metric, lm_params, frames)[0])
+
+    def reached(x, goal):
+      return metric.combine(lm_params, x, goal) <= reach_threshold
+
+    def make_env(batch, env_seed):
+      return nav_env.ImageNavEnv(layout, batch, env_seed, featurize,
+                                 image_size=ds.obs.shape[-1],
+                                 success_radius=radius)
+  else:
+    def reached(x, goal):
+      return metric.scores(lm_params, x, goal) <= reach_threshold
+
+    def make_env(batch, env_seed):
+      return nav_env.NavEnv(layout, batch, env_seed, success_radius=radius)
+
+  train_env = make_env(num_envs, 10_000 + seed)
+  q, log = dqn.train_dqn(train_env, reached,
+                         env_steps=env_steps, seed=seed,
+                         updates_per_step=updates_per_step, quiet=not smoke)
+  eval_env = make_env(episodes, 0)
   # Plan2Vec's test pairs on this dataset (clean-v1): start and goal at the
   # true positions of the pair's nodes (ground truth, for evaluation only)
   pairs = evaluation.evaluation_pairs(config.eval, ds, ds.pos, radius)
@@ -109,8 +130,10 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
   free_space = dqn.evaluate_dqn(eval_env, q, episodes=episodes,
                                 horizon=config.eval.horizon,
                                 seed=config.eval.seed)
+  for env in (train_env, eval_env):
+    getattr(env, "close", lambda: None)()
   return {"success_rate": float(success),
           "success_rate_free_space": float(free_space),
-          "test_pairs": len(pairs), "env_steps": env_steps,
+          "test_pairs": len(pairs), "env_steps": env_steps, "obs": obs,
           "local_metric_accuracy": accuracy["accuracy"],
           "updates": log[-1]["updates"], "train_reached": log[-1]["reached"]}

@@ -28,7 +28,7 @@ _SMOKE = flags.DEFINE_bool("smoke", False, "Smoke configs, one seed, small "
 _DOMAINS = flags.DEFINE_list("domains", None, "Default: all three layouts.")
 _OBS = flags.DEFINE_list("obs", None, "Default: state,image.")
 _SEEDS = flags.DEFINE_list("seeds", None, "Default: 0,1,2 (smoke: 0).")
-_DQN = flags.DEFINE_bool("dqn", True, "Run the DQN baseline (state input).")
+_DQN = flags.DEFINE_bool("dqn", True, "Run the DQN baseline (state and image input).")
 _SAMPLE = flags.DEFINE_list(
     "sample_rollouts", None, "Fig. 6 centre: rollout counts (default "
     "10,30,100,300,1000; smoke 10,100); empty list to skip.")

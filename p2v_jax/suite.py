@@ -29,8 +29,8 @@ from p2v_jax import pipeline
 from p2v_jax import planning_cost
 from p2v_jax import table1 as table_lib
 
-# dqn_fn(domain, n_rollouts, seed, workdir) -> {"success_rate", ...}
-DqnFn = Callable[[str, int, int, str], dict[str, Any]]
+# dqn_fn(domain, n_rollouts, seed, workdir, obs=...) -> {"success_rate", ...}
+DqnFn = Callable[..., dict[str, Any]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,8 +106,10 @@ class Suite:
           f"cell {i + 1}/{len(todo)} {d} {o} seed {k}"))
     return out
 
-  def dqn_run(self, domain: str, n_rollouts: int, seed: int) -> dict:
-    name = f"{domain}_n{n_rollouts}_seed{seed}"
+  def dqn_run(self, domain: str, n_rollouts: int, seed: int,
+              obs: str = "state") -> dict:
+    name = (f"{domain}_n{n_rollouts}_seed{seed}" if obs == "state" else
+            f"{domain}_{obs}_n{n_rollouts}_seed{seed}")
     path = os.path.join(self.workdir, "runs", "dqn", name + ".json")
     done = _read_json(path)
     if done is not None:
@@ -115,25 +117,28 @@ class Suite:
     t0 = time.perf_counter()
     _log(f"dqn {name}: running ...")
     row = self.dqn_fn(domain, n_rollouts, seed,
-                      os.path.join(self.workdir, "runs", "dqn", name))
+                      os.path.join(self.workdir, "runs", "dqn", name),
+                      obs=obs)
     row = dict(row, domain=domain, n_rollouts=n_rollouts, seed=seed,
-               seconds=round(time.perf_counter() - t0, 1))
+               obs=obs, seconds=round(time.perf_counter() - t0, 1))
     os.makedirs(os.path.dirname(path), exist_ok=True)
     table_lib.dump(path, row)
     _log(f"dqn {name}: success {row['success_rate']:.3f}")
     return row
 
   def dqn_cells(self) -> list[dict[str, Any]]:
-    """DQN on state input with as many env steps as the dataset has frames."""
-    if not (self.spec.dqn and self.dqn_fn and "state" in self.spec.obs):
+    """DQN with as many env steps as the dataset has frames, per (domain,
+    obs): on images it sees the local metric's conv features."""
+    if not (self.spec.dqn and self.dqn_fn):
       return []
     out = []
     for d in self.spec.domains:
-      n = self.config(d, "state", 0).data.n_rollouts
-      for k in self.spec.seeds:
-        row = self.dqn_run(d, n, k)
-        out.append({"domain": d, "obs": "state", "seed": k,
-                    "success_rate": row["success_rate"]})
+      for o in self.spec.obs:
+        n = self.config(d, o, 0).data.n_rollouts
+        for k in self.spec.seeds:
+          row = self.dqn_run(d, n, k, obs=o)
+          out.append({"domain": d, "obs": o, "seed": k,
+                      "success_rate": row["success_rate"]})
     return out
 
   def sample_efficiency(self) -> list[dict[str, Any]]:

@@ -32,6 +32,8 @@ PAPER = {(d, obs, m): v / 100.0 for (obs, m), vals in _PAPER_PERCENT.items()
 
 # Methods that read ground truth (context only; no 0.5 margin asked).
 USES_GROUND_TRUTH = ("oracle",)
+# baselines that also act in the simulator (more than the passive data)
+ACTS_IN_SIMULATOR = ("dqn",)
 METHOD_ORDER = ("plan2vec", "sptm_1step", "sptm_full", "vae", "random",
                 "dqn", "oracle")
 
@@ -73,7 +75,9 @@ def rows(cells: dict[tuple[str, str, str], dict[int, float]]
 def margins(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
   """Per (domain, obs): Plan2Vec's mean minus the best baseline that uses
   no ground truth (sptm_full excluded: it is full search, not a 1-step
-  planner), and the order of plan2vec / vae / sptm_1step / random."""
+  planner), the same over the passive-data baselines only (DQN, which acts
+  in the simulator, left out), and the order of plan2vec / vae /
+  sptm_1step / random."""
   by = {}
   for r in table:
     by.setdefault((r["domain"], r["obs"]), {})[r["method"]] = r["mean"]
@@ -83,7 +87,10 @@ def margins(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
       continue
     rivals = {k: v for k, v in m.items()
               if k not in ("plan2vec", "sptm_full", *USES_GROUND_TRUTH)}
+    passive = {k: v for k, v in rivals.items()
+               if k not in ACTS_IN_SIMULATOR}
     best = max(rivals, key=rivals.get) if rivals else None
+    best_passive = max(passive, key=passive.get) if passive else None
     paper_order = [k for k in ("plan2vec", "vae", "sptm_1step", "random")
                    if k in m]
     found = sorted(paper_order, key=lambda k: -m[k])
@@ -91,6 +98,9 @@ def margins(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "best_baseline": best,
                 "margin": None if best is None else m["plan2vec"] - rivals[
                     best],
+                "best_passive_baseline": best_passive,
+                "margin_passive": None if best_passive is None else
+                                  m["plan2vec"] - passive[best_passive],
                 "paper_order": paper_order, "found_order": found,
                 "order_agrees": found == paper_order})
   return out
@@ -123,12 +133,15 @@ def markdown(table: list[dict[str, Any]],
       "distance (ground truth; context only). `sptm_full` is Dijkstra on the "
       "learned graph. Paper numbers come from a protocol that leaked ground "
       "truth.", "", "| domain | obs | margin over best baseline (no GT) | "
-      "best baseline | paper order plan2vec > vae > sptm_1step > random "
-      "| found order |", "|---|---|---|---|---|---|"]
+      "best baseline | margin over passive-data baselines | best of those "
+      "| paper order plan2vec > vae > sptm_1step > random "
+      "| found order |", "|---|---|---|---|---|---|---|---|"]
+  signed = lambda v: "—" if v is None else f"{v:+.3f}"
   for r in margin_rows:
-    margin = "—" if r["margin"] is None else f"{r['margin']:+.3f}"
-    lines.append(f"| {r['domain']} | {r['obs']} | {margin} | "
+    lines.append(f"| {r['domain']} | {r['obs']} | {signed(r['margin'])} | "
                  f"{r['best_baseline']} | "
+                 f"{signed(r.get('margin_passive'))} | "
+                 f"{r.get('best_passive_baseline')} | "
                  f"{'agrees' if r['order_agrees'] else 'differs'} | "
                  f"{' > '.join(r['found_order'])} |")
   return "\n".join(lines) + "\n"

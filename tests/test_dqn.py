@@ -260,3 +260,32 @@ def test_nav_env_steps_like_the_generator():
       env.success(goal + np.array([0.039, 0.0]), goal), [True] * 3)
   np.testing.assert_array_equal(
       env.success(goal + np.array([0.03, 0.03]), goal), [False] * 3)
+
+
+def test_image_nav_env_renders_like_the_dataset_and_scores_positions():
+  # pylint: disable=import-outside-toplevel
+  from data_gen import layouts, nav_env, navigation
+  layout = layouts.load_layout("open_room")
+  seen = []
+
+  def featurize(frames):  # a stand-in encoder: keeps the frames it got
+    seen.append(frames)
+    return frames.reshape(len(frames), -1)[:, ::512].astype(np.float32)
+
+  env = nav_env.ImageNavEnv(layout, 2, seed=0, featurize=featurize,
+                            image_size=32)
+  starts = np.array([[0.0, 0.0], [0.1, -0.1]])
+  goals = np.array([[0.02, 0.0], [-0.1, 0.1]])
+  obs, goal = env.reset(starts=starts, goals=goals)
+  assert obs.shape == goal.shape == (2, 2) and obs.dtype == np.float32
+  np.testing.assert_array_equal(
+      seen[0], navigation.render_positions(layout, starts, image_size=32))
+  np.testing.assert_array_equal(
+      seen[1], navigation.render_positions(layout, goals, image_size=32))
+  # success ignores the features it is given: true distance to the goal
+  np.testing.assert_array_equal(env.success(goal, goal), [True, False])
+  moved = env.step(np.array([6, 6]), active=np.array([False, True]))
+  assert moved.shape == (2, 2)
+  np.testing.assert_array_equal(seen[-1][0], seen[0][0])  # agent 0 stayed
+  assert not np.array_equal(seen[-1][1], seen[0][1])  # agent 1 moved
+  env.close()

@@ -44,9 +44,21 @@ def test_margins_ignore_ground_truth_and_full_search():
   assert m["margin"] == pytest.approx(0.95 - 0.3)
   assert m["found_order"] == ["plan2vec", "vae", "sptm_1step", "random"]
   assert m["order_agrees"]
+  assert m["best_passive_baseline"] == "vae"
+  assert m["margin_passive"] == pytest.approx(0.95 - 0.3)
   text = table1.markdown(rows, [m])
   assert "| c_maze | image | 0.950 ± 0.050 (paper 0.802) |" in text
   assert "+0.650" in text
+
+
+def test_margins_with_dqn_and_without():
+  cells = table1.cell_values(RUNS)
+  cells[("c_maze", "image", "dqn")] = {0: 0.8, 1: 0.6}
+  (m,) = table1.margins(table1.rows(cells))
+  assert m["best_baseline"] == "dqn"
+  assert m["margin"] == pytest.approx(0.95 - 0.7)
+  assert m["best_passive_baseline"] == "vae"
+  assert m["margin_passive"] == pytest.approx(0.95 - 0.3)
 
 
 def test_table1_smoke_end_to_end(tmp_path):
