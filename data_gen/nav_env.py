@@ -63,6 +63,11 @@ class NavEnv:
                            np.float64)  # [B, 2]
     self._goal = self._pos.copy()
 
+  @property
+  def model(self) -> mujoco.MjModel:
+    """The compiled scene (e.g. for a camera on it)."""
+    return self._model
+
   def sample_free(self, n: int,
                   rng: np.random.Generator | None = None) -> np.ndarray:
     """n uniform free-space points: float64 [n, 2] (from the env's rng)."""
@@ -158,7 +163,7 @@ class ImageNavEnv:
     self.env = NavEnv(layout, num_envs, seed, success_radius)
     self.num_envs = num_envs
     self._featurize = featurize
-    self._renderer = navigation.open_renderer(self.env._model, image_size)  # pylint: disable=protected-access
+    self._renderer = navigation.open_renderer(self.env.model, image_size)
     self._goal_pos = self.env.observation()
 
   def frames(self, positions: np.ndarray) -> np.ndarray:

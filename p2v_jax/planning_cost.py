@@ -171,7 +171,9 @@ def host_walk(csr: graph_search.Csr, emb: np.ndarray, pos: np.ndarray,
   The same planner as `single_walk`, in numpy: each step computes
   ||Phi(n) - Phi(g)|| for the current node's out-neighbours only. For one
   query at a time on a CPU this beats a jitted while_loop, whose dispatch
-  and per-iteration overhead outweigh a 64-row distance.
+  and per-iteration overhead outweigh a 64-row distance. (The counted
+  `graph_search.greedy_descent` takes h for every node, which a timed
+  planner should not get for free.)
   """
   node, steps = int(start), 0
   goal_emb, goal_pos, r2 = emb[goal], pos[goal], radius * radius
