@@ -1,7 +1,7 @@
 r"""DQN vs data (paper Fig. 6 centre): success against environment steps.
 
   python -m experiments.dqn --layout=open_room --n_rollouts=10,30,100,300,1000 \
-      --seeds=0,1,2 --workdir=DIR [--smoke]
+      --seeds=0,1,2 --workdir=DIR [--obs=image] [--smoke]
 
 For each (n_rollouts, seed): generate n_rollouts x 10 passive frames, train
 the state local metric on them as the pipeline does, then train a
@@ -31,6 +31,9 @@ _N_ROLLOUTS = flags.DEFINE_list("n_rollouts", ["10", "100", "1000"],
                                 "Passive rollouts of 10 frames; DQN gets "
                                 "n_rollouts * 10 env steps.")
 _SEEDS = flags.DEFINE_list("seeds", ["0"], "Seeds.")
+_OBS = flags.DEFINE_enum("obs", "state", ["state", "image"],
+                         "What the agent sees: its position, or the rendered "
+                         "frame through the trained local metric's encoder.")
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
 _SMOKE = flags.DEFINE_bool("smoke", False, "Tiny run (< 1 min).")
 _THRESHOLD = flags.DEFINE_float("reach_threshold", 1.0,
@@ -60,16 +63,19 @@ def main(argv):
   for n in sizes:
     for seed in seeds:
       env_steps = budget(n)
-      key = (layout, n, env_steps, seed)
-      if any((r["layout"], r["n_rollouts"], r["env_steps"], r["seed"]) == key
-             for r in rows):
+      key = (layout, n, env_steps, seed, _OBS.value)
+      if any((r["layout"], r["n_rollouts"], r["env_steps"], r["seed"],
+              r.get("obs", "state")) == key for r in rows):
         print(f"n_rollouts={n} seed={seed}: done before", flush=True)
         continue
       began = time.perf_counter()
       run_dir = os.path.join(workdir, "runs",
-                             f"{layout}_n{n}_steps{env_steps}_s{seed}")
+                             f"{layout}_n{n}_steps{env_steps}_s{seed}"
+                             + ("" if _OBS.value == "state" else
+                                f"_{_OBS.value}"))
       out = common.dqn_run(
-          _LAYOUT.value, n, seed, run_dir, env_steps=env_steps,
+          _LAYOUT.value, n, seed, run_dir, obs=_OBS.value,
+          env_steps=env_steps,
           reach_threshold=_THRESHOLD.value, num_envs=_NUM_ENVS.value,
           updates_per_step=_UPDATES.value, smoke=_SMOKE.value)
       success, accuracy = out["success_rate"], out["local_metric_accuracy"]
@@ -82,9 +88,9 @@ def main(argv):
   for n in sizes:
     vals = [r["success_rate"] for r in rows if r["layout"] == layout
             and (r["n_rollouts"], r["env_steps"]) == (n, budget(n))
-            and r["seed"] in seeds]
+            and r["seed"] in seeds and r.get("obs", "state") == _OBS.value]
     if vals:
-      print(f"{layout} n_rollouts={n}: success {np.mean(vals):.3f} ± "
+      print(f"{layout} {_OBS.value} n_rollouts={n}: success {np.mean(vals):.3f} ± "
             f"{np.std(vals):.3f} over {len(vals)} seeds")
   return 0
 
