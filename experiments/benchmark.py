@@ -19,9 +19,9 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments import common
+from p2v_jax.data import sources as common
 from experiments.configs import nav
-from p2v_jax import benchmark
+from p2v_jax.paper import stage_timings as benchmark
 from p2v_jax import pipeline
 
 _OUT = flags.DEFINE_string("out", None, "Output .json path.")

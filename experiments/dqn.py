@@ -23,7 +23,8 @@ from absl import flags
 from absl import logging
 import numpy as np
 
-from experiments import common
+from p2v_jax.data import sources as common
+from p2v_jax.baselines import dqn_run
 from p2v_jax import pipeline
 
 _LAYOUT = flags.DEFINE_string("layout", "open_room", "Layout name or path.")
@@ -73,7 +74,7 @@ def main(argv):
                              f"{layout}_n{n}_steps{env_steps}_s{seed}"
                              + ("" if _OBS.value == "state" else
                                 f"_{_OBS.value}"))
-      out = common.dqn_run(
+      out = dqn_run.dqn_run(
           _LAYOUT.value, n, seed, run_dir, obs=_OBS.value,
           env_steps=env_steps,
           reach_threshold=_THRESHOLD.value, num_envs=_NUM_ENVS.value,

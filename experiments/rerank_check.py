@@ -15,9 +15,9 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments.common import make_dataset
+from p2v_jax.data.sources import make_dataset
 from experiments.configs import nav
-from p2v_jax import rerank_check
+from p2v_jax.paper import rerank_recall as rerank_check
 
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
 _N_ROLLOUTS = flags.DEFINE_integer("n_rollouts", 1000, "Rollouts of 10.")

@@ -17,7 +17,7 @@ from absl import flags
 from absl import logging
 from ml_collections import config_flags
 
-from experiments.common import make_dataset, make_heldout
+from p2v_jax.data.sources import make_dataset, make_heldout
 from p2v_jax.data.dataset import DataError
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.",

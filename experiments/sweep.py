@@ -17,10 +17,10 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments.common import make_dataset, make_heldout
+from p2v_jax.data.sources import make_dataset, make_heldout
 import importlib
 from p2v_jax import pipeline
-from p2v_jax import sweep as sweep_lib
+from p2v_jax.paper import seed_sweeps as sweep_lib
 
 _CONFIGS = flags.DEFINE_list("configs", ["c_maze_state"],
                              "get_config args of --config_module.")

@@ -17,9 +17,10 @@ from absl import app
 from absl import flags
 from absl import logging
 
-from experiments import common
+from p2v_jax.data import sources as common
+from p2v_jax.baselines import dqn_run
 from experiments.configs import nav
-from p2v_jax import suite as suite_lib
+from p2v_jax.paper import table1_suite as suite_lib
 from p2v_jax.data.dataset import DataError
 
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
@@ -70,7 +71,7 @@ def main(argv):
       cost_edges=tuple(_COST_EDGES.value))
   suite = suite_lib.Suite(spec, _WORKDIR.value, nav.get_config,
                           common.make_dataset, common.make_heldout,
-                          common.dqn_run if spec.dqn else None)
+                          dqn_run.dqn_run if spec.dqn else None)
   try:
     suite.run()
   except (DataError, ValueError, FloatingPointError) as e:

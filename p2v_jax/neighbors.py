@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from p2v_jax.local_metric import LocalMetric
+from p2v_jax.local_metric import LocalMetric, score_pairs
 
 
 def encode_all(metric: LocalMetric, params, obs: np.ndarray,
@@ -290,7 +290,6 @@ def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
   f(min, max), and that score used for both: the graph is symmetrised
   afterwards anyway.
   """
-  from p2v_jax.local_metric import score_pairs  # local: avoid a cycle
   n, m = cand.shape
   first = np.repeat(np.arange(n, dtype=np.int32), m)
   second = cand.reshape(-1).astype(np.int32)

@@ -23,7 +23,7 @@ import ml_collections
 import numpy as np
 import optax
 
-from p2v_jax import evaluation
+from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import models
@@ -32,7 +32,7 @@ from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.data.dataset import DataError, TrajectoryDataset, atomic_savez
-from p2v_jax.metrics import MetricWriter
+from p2v_jax.metric_writer import MetricWriter
 from p2v_jax.training import run_resumable
 
 DatasetFactory = Callable[[ml_collections.ConfigDict], TrajectoryDataset]

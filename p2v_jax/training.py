@@ -7,7 +7,7 @@ from typing import Any, Callable
 import jax
 
 from p2v_jax.checkpoint import Checkpointer
-from p2v_jax.metrics import MetricWriter, Progress
+from p2v_jax.metric_writer import MetricWriter, Progress
 
 
 def run_resumable(*, stage: str, state: Any,

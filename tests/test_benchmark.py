@@ -1,4 +1,4 @@
-"""Tests of p2v_jax.benchmark and the experiments.benchmark binary."""
+"""Tests of p2v_jax.paper.stage_timings and the experiments.benchmark binary."""
 
 import json
 import math
@@ -11,9 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import common
+from p2v_jax.data import sources as common
 from experiments.configs import nav
-from p2v_jax import benchmark
+from p2v_jax.paper import stage_timings as benchmark
 from p2v_jax.data.dataset import TrajectoryDataset
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -14,7 +14,7 @@ from p2v_jax import training
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.data.dataset import TrajectoryDataset
-from p2v_jax.metrics import MetricWriter
+from p2v_jax.metric_writer import MetricWriter
 
 
 def trained_metric_state():

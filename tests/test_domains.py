@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from experiments.common import make_dataset
+from p2v_jax.data.sources import make_dataset
 from experiments.configs import rope as rope_configs
 from experiments.configs import streetlearn as sl_configs
-from p2v_jax import evaluation
+from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import pipeline
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import optax
 import pytest
 
-from p2v_jax import dqn
+from p2v_jax.baselines import dqn
 from p2v_jax import nets
 
 # ---------------------------------------------------------------------------

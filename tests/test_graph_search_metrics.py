@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import scipy.sparse.csgraph
 
-from p2v_jax import eval_metrics
+from p2v_jax.eval import metrics as eval_metrics
 from p2v_jax import graph as graph_lib
 from p2v_jax import graph_search
-from p2v_jax import planning_cost
+from p2v_jax.eval import planning_cost
 
 
 def graph_from_edges(n, edges, k=3):

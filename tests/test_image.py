@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from experiments.common import make_dataset, make_heldout
+from p2v_jax.data.sources import make_dataset, make_heldout
 from experiments.configs import nav
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import neighbors, nets, pipeline

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from experiments.common import make_dataset
+from p2v_jax.data.sources import make_dataset
 from experiments.configs import nav
 from p2v_jax import pipeline
 from p2v_jax.data.dataset import TrajectoryDataset

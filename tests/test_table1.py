@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from p2v_jax import table1
+from p2v_jax.paper import tables as table1
 
 
 def result(domain, obs, seed, success, **baselines):

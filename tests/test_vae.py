@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from p2v_jax import vae
+from p2v_jax.baselines import vae
 
 
 def squares(n: int, seed: int = 0, side: int = 64,

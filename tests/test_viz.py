@@ -1,4 +1,4 @@
-"""Tests for p2v_jax.viz: every figure writes a valid PNG, atomically."""
+"""Tests for p2v_jax.plots.figures: every figure writes a valid PNG, atomically."""
 
 import os
 import subprocess
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from p2v_jax import viz
+from p2v_jax.plots import figures as viz
 
 WALLS = np.array([[[0.0, 0.05], [0.02, 0.18]],
                   [[0.14, -0.1], [0.1, 0.02]]])  # [2, 2, 2]

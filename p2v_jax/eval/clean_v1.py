@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from p2v_jax import eval_metrics
+from p2v_jax.eval import metrics as eval_metrics
 from p2v_jax import graph as graph_lib
 from p2v_jax import graph_search
 from p2v_jax import models
@@ -205,7 +205,7 @@ def vae_embedding(config, ds: TrajectoryDataset,
   does not retrain; also writes figures/vae_samples.png (reconstructions
   and prior samples) for images.
   """
-  from p2v_jax import vae as vae_lib  # pylint: disable=import-outside-toplevel
+  from p2v_jax.baselines import vae as vae_lib  # pylint: disable=import-outside-toplevel
   emb_path = os.path.join(workdir, "vae_embedding.npy")
   info_path = os.path.join(workdir, "vae.json")
   if os.path.exists(emb_path) and os.path.exists(info_path):
@@ -219,7 +219,7 @@ def vae_embedding(config, ds: TrajectoryDataset,
           "train_seconds": round(result.train_time_s, 1),
           "heldout": result.metrics, "heldout_at_init": result.init_metrics}
   if ds.is_image and config.figures:
-    from p2v_jax import viz  # pylint: disable=import-outside-toplevel
+    from p2v_jax.plots import figures as viz  # pylint: disable=import-outside-toplevel
     rng = np.random.default_rng(0)
     frames = ds.obs[rng.choice(ds.num_frames, 8, replace=False)]
     viz.plot_vae_samples(os.path.join(workdir, "figures", "vae_samples.png"),
@@ -312,7 +312,7 @@ def write_sequence_figures(config, ds: TrajectoryDataset,
   other-trajectory neighbours (paper Fig. 8) and a visual plan strip with
   trajectory / step above and the local-metric score of each step below
   (Fig. 9)."""
-  from p2v_jax import viz  # pylint: disable=import-outside-toplevel
+  from p2v_jax.plots import figures as viz  # pylint: disable=import-outside-toplevel
   out = os.path.join(workdir, "figures")
   idx, mask = jax.device_get((graph.idx, graph.mask))
   same = (ds.traj_id[idx] == ds.traj_id[:, None]) & mask
@@ -343,7 +343,7 @@ def write_sequence_figures(config, ds: TrajectoryDataset,
 def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                   metric: LocalMetric, lm_params, workdir: str) -> None:
   """Paper figures 3a, 3c, 4, 5 and sample plans into workdir/figures/."""
-  from p2v_jax import viz  # matplotlib only when figures are asked for
+  from p2v_jax.plots import figures as viz  # matplotlib only when figures are asked for
 
   if config.domain != "navigation":
     write_sequence_figures(config, ds, graph, metric, lm_params, workdir)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from p2v_jax import viz
+from p2v_jax.plots import figures as viz
 
 # pyplot-free figures, written atomically (see viz)
 _new_figure = viz._new_figure  # pylint: disable=protected-access

@@ -19,16 +19,16 @@ import time
 import numpy as np
 
 from p2v_jax import neighbors as nbr_lib
+from p2v_jax import pipeline
 from p2v_jax.data.dataset import TrajectoryDataset
 from p2v_jax.local_metric import score_pairs
-from p2v_jax.metrics import MetricWriter
+from p2v_jax.metric_writer import MetricWriter
 
 
 def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
         num_candidates: int, seed: int = 0, pool: int = 1,
         once_per_pair: bool = False) -> dict:
   """Trains the stacked metric (resumable in workdir), then measures."""
-  from p2v_jax import pipeline  # local: pipeline imports this package
   os.makedirs(workdir, exist_ok=True)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   train_ds = pipeline.without_ground_truth(ds)

@@ -26,8 +26,8 @@ from typing import Any, Callable
 import numpy as np
 
 from p2v_jax import pipeline
-from p2v_jax import planning_cost
-from p2v_jax import table1 as table_lib
+from p2v_jax.eval import planning_cost
+from p2v_jax.paper import tables as table_lib
 
 # dqn_fn(domain, n_rollouts, seed, workdir, obs=...) -> {"success_rate", ...}
 DqnFn = Callable[..., dict[str, Any]]
@@ -201,7 +201,7 @@ class Suite:
     return main()
 
   def figures(self, runs, sample_rows, cost_rows) -> None:
-    from p2v_jax import table1_figures as figs  # pylint: disable=import-outside-toplevel
+    from p2v_jax.plots import paper_figures as figs  # pylint: disable=import-outside-toplevel
     out = os.path.join(self.workdir, "figures")
     panels = []
     for d in self.spec.domains:
