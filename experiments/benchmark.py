@@ -9,7 +9,6 @@ r"""Times each stage of the pipeline and writes the entries as a JSON list.
 `<layout>_image` config on them.
 """
 
-import json
 import os
 import sys
 import tempfile
@@ -22,6 +21,7 @@ from absl import logging
 from p2v_jax.data import sources as common
 from experiments.configs import nav
 from p2v_jax.paper import stage_timings as benchmark
+from p2v_jax import files
 from p2v_jax import pipeline
 
 _OUT = flags.DEFINE_string("out", None, "Output .json path.")
@@ -79,22 +79,9 @@ def main(argv):
       settings, dataset,
       log=lambda line: print(line, file=sys.stderr, flush=True),
       run_pipeline=run_pipeline if _PIPELINE.value else None, **image_kw)
-  path = os.path.abspath(_OUT.value)
-  folder = os.path.dirname(path)
-  os.makedirs(folder, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-",
-                             suffix=os.path.basename(path))
-  try:
-    with os.fdopen(fd, "w") as f:
-      json.dump(entries, f, indent=2, allow_nan=False)
-      f.write("\n")
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.unlink(tmp)
-    raise
+  files.write_json(_OUT.value, entries, allow_nan=False)
   print(benchmark.format_table(entries))
-  print(f"wrote {path}")
+  print(f"wrote {os.path.abspath(_OUT.value)}")
 
 
 if __name__ == "__main__":

@@ -23,9 +23,8 @@ from absl import flags
 from absl import logging
 import numpy as np
 
-from p2v_jax.data import sources as common
 from p2v_jax.baselines import dqn_run
-from p2v_jax import pipeline
+from p2v_jax import files
 
 _LAYOUT = flags.DEFINE_string("layout", "open_room", "Layout name or path.")
 _N_ROLLOUTS = flags.DEFINE_list("n_rollouts", ["10", "100", "1000"],
@@ -82,7 +81,7 @@ def main(argv):
       success, accuracy = out["success_rate"], out["local_metric_accuracy"]
       rows.append(dict(layout=layout, n_rollouts=n, seed=seed,
                        seconds=round(time.perf_counter() - began, 2), **out))
-      pipeline.atomic_write_text(path, json.dumps({"rows": rows}, indent=1))
+      files.write_json(path, {"rows": rows}, indent=1)
       print(f"n_rollouts={n} env_steps={env_steps} seed={seed}: success "
             f"{success:.3f} (local metric acc {accuracy:.3f}) in "
             f"{rows[-1]['seconds']:.1f}s", flush=True)

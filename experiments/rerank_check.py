@@ -15,6 +15,7 @@ from absl import app
 from absl import flags
 from absl import logging
 
+from p2v_jax import files
 from p2v_jax.data.sources import make_dataset
 from experiments.configs import nav
 from p2v_jax.paper import rerank_recall as rerank_check
@@ -50,9 +51,7 @@ def main(argv):
                          _ROWS.value, _CANDIDATES.value, pool=_POOL.value,
                          once_per_pair=_ONCE.value)
   path = os.path.join(_WORKDIR.value, "recall.json")
-  with open(path + ".tmp", "w") as f:
-    json.dump(out, f, indent=2)
-  os.replace(path + ".tmp", path)
+  files.write_json(path, out)
   print(json.dumps(out, indent=1))
 
 

@@ -10,13 +10,13 @@ runs are read back, not recomputed). Writes OUT/summary.json and prints a
 markdown table of mean ± std over seeds.
 """
 
-import json
 import os
 
 from absl import app
 from absl import flags
 from absl import logging
 
+from p2v_jax import files
 from p2v_jax.data.sources import make_dataset, make_heldout
 import importlib
 from p2v_jax import pipeline
@@ -60,9 +60,7 @@ def main(argv):
   summary = sweep_lib.summarize(rows)
   os.makedirs(_OUT.value, exist_ok=True)
   path = os.path.join(_OUT.value, f"summary{_TAG.value}.json")
-  with open(path + ".tmp", "w") as f:
-    json.dump({"rows": rows, "summary": summary}, f, indent=2)
-  os.replace(path + ".tmp", path)
+  files.write_json(path, {"rows": rows, "summary": summary})
   print(sweep_lib.markdown(summary, _OVERRIDE.value))
   return 0
 

@@ -12,6 +12,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from p2v_jax import files
+
 
 def _to_python(value: Any) -> Any:
   value = np.asarray(jax.device_get(value))
@@ -58,10 +60,7 @@ class MetricWriter:
         if row.get("stage") == stage and row.get("step", 0) > after_step:
           continue
         kept.append(json.dumps(row) + "\n")
-    tmp = self.path + ".tmp"
-    with open(tmp, "w") as f:
-      f.writelines(kept)
-    os.replace(tmp, self.path)
+    files.write_text(self.path, "".join(kept))
 
 
 class Progress:

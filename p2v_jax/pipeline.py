@@ -23,6 +23,7 @@ import ml_collections
 import numpy as np
 import optax
 
+from p2v_jax import files
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm_lib
@@ -31,7 +32,7 @@ from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
-from p2v_jax.data.dataset import DataError, TrajectoryDataset, atomic_savez
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
 from p2v_jax.metric_writer import MetricWriter
 from p2v_jax.training import run_resumable
 
@@ -41,13 +42,6 @@ DatasetFactory = Callable[[ml_collections.ConfigDict], TrajectoryDataset]
 def log(msg: str) -> None:
   if jax.process_index() == 0:
     print(msg, file=sys.stderr, flush=True)
-
-
-def atomic_write_text(path: str, text: str) -> None:
-  tmp = f"{path}.tmp-{os.getpid()}"
-  with open(tmp, "w") as f:
-    f.write(text)
-  os.replace(tmp, path)
 
 
 def write_config(config: ml_collections.ConfigDict, workdir: str,
@@ -64,7 +58,7 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
       raise ValueError(f"{path}: this workdir holds a run of a different "
                        f"config (differs in {changed}); use a new --workdir")
   elif not check_only:
-    atomic_write_text(path, text)
+    files.write_text(path, text)
 
 
 def load_dataset(config, workdir: str,
@@ -165,7 +159,7 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
     if c.symmetrize:
       idx, score, valid = graph_lib.symmetrize(idx, score, valid,
                                                c.num_neighbors)
-    atomic_savez(path, idx=idx, score=score, valid=valid)
+    files.savez(path, idx=idx, score=score, valid=valid)
   return graph_lib.from_neighbors(idx, score, valid, c.min_cost,
                                   c.cost_offset), seconds
 
@@ -267,7 +261,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
   results.update(graph=graph_stats, local_metric=accuracy,
                  timings_s=dict(timings, total=round(sum(timings.values()),
                                                       3)))
-  atomic_write_text(os.path.join(workdir, "results.json"),
+  files.write_text(os.path.join(workdir, "results.json"),
                     json.dumps(results, indent=2, sort_keys=True))
   if config.figures:
     evaluation.write_figures(config, ds, graph, metric, lm_params, workdir)

@@ -20,11 +20,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
+
 import zipfile
 from typing import Any
 
 import numpy as np
+
+from p2v_jax import files
 
 REQUIRED_KEYS = ("obs", "traj_id", "t")
 
@@ -188,17 +190,5 @@ def validate(ds: TrajectoryDataset, source: str) -> None:
 
 
 def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-  """np.savez to a temporary file in the same folder, then os.replace."""
-  path = os.fspath(path)
-  folder = os.path.dirname(os.path.abspath(path))
-  os.makedirs(folder, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-",
-                             suffix=os.path.basename(path))
-  try:
-    with os.fdopen(fd, "wb") as f:
-      np.savez(f, **arrays)
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.unlink(tmp)
-    raise
+  """np.savez, written atomically (files.savez)."""
+  files.savez(path, **arrays)

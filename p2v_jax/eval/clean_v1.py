@@ -17,6 +17,7 @@ import numpy as np
 
 from p2v_jax.eval import metrics as eval_metrics
 from p2v_jax import graph as graph_lib
+from p2v_jax import files
 from p2v_jax import graph_search
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
@@ -110,12 +111,6 @@ def ground_truth(ds: TrajectoryDataset) -> np.ndarray:
   return ds.pos
 
 
-def atomic_save_npy(path: str, array: np.ndarray) -> None:
-  tmp = f"{path}.tmp-{os.getpid()}.npy"
-  np.save(tmp, array)
-  os.replace(tmp, path)
-
-
 def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
                  metric: LocalMetric, lm_params, net, params,
                  inputs: np.ndarray, workdir: str) -> dict[str, Any]:
@@ -128,7 +123,7 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   radius = success_radius(c, ds, truth)
   embedding = np.asarray(
       p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
-  atomic_save_npy(os.path.join(workdir, "embedding.npy"), embedding)
+  files.save_npy(os.path.join(workdir, "embedding.npy"), embedding)
   pairs = evaluation_pairs(c, ds, truth, radius)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
   optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
@@ -178,7 +173,7 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       extra["vae"] = vae_info
     else:
       raise ValueError(f"unknown baseline {name!r}")
-  atomic_save_npy(os.path.join(workdir, "eval_paths.npy"), paths[:20])
+  files.save_npy(os.path.join(workdir, "eval_paths.npy"), paths[:20])
   return {
       "domain": config.layout, "obs": config.obs, "method": "plan2vec",
       "protocol": "clean-v1", "seed": config.seed, **main,
@@ -225,11 +220,8 @@ def vae_embedding(config, ds: TrajectoryDataset,
     viz.plot_vae_samples(os.path.join(workdir, "figures", "vae_samples.png"),
                          frames, vae_lib.reconstructions(result, frames),
                          vae_lib.samples(result, 8, seed=config.seed))
-  atomic_save_npy(emb_path, emb)
-  tmp = f"{info_path}.tmp-{os.getpid()}"
-  with open(tmp, "w") as f:
-    json.dump(info, f, indent=2)
-  os.replace(tmp, info_path)
+  files.save_npy(emb_path, emb)
+  files.write_json(info_path, info)
   return emb, info
 
 

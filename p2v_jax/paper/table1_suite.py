@@ -25,6 +25,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from p2v_jax import files
 from p2v_jax import pipeline
 from p2v_jax.eval import planning_cost
 from p2v_jax.paper import tables as table_lib
@@ -196,7 +197,7 @@ class Suite:
       table_lib.dump(os.path.join(self.workdir, "planning_cost.json"),
                      main())
     table_lib.dump(os.path.join(self.workdir, "planning_cost.json"), main())
-    pipeline.atomic_write_text(os.path.join(self.workdir, "planning_cost.md"),
+    files.write_text(os.path.join(self.workdir, "planning_cost.md"),
                                planning_cost.markdown(rows))
     return main()
 
@@ -244,7 +245,7 @@ class Suite:
     table = table_lib.rows(cells)
     margin_rows = table_lib.margins(table)
     table_lib.dump(os.path.join(self.workdir, "table1.json"), table)
-    pipeline.atomic_write_text(os.path.join(self.workdir, "table1.md"),
+    files.write_text(os.path.join(self.workdir, "table1.md"),
                                table_lib.markdown(table, margin_rows))
     extra = {k: _extra_metrics(runs, k) for k in
              ("rank_correlation", "spl", "path_ratio")}

@@ -10,11 +10,11 @@ protocol that leaked ground truth (DESIGN §4); they are context, not a bar.
 
 from __future__ import annotations
 
-import json
-import os
 from typing import Any, Iterable
 
 import numpy as np
+
+from p2v_jax import files
 
 DOMAINS = ("open_room", "table", "c_maze")
 # Paper Table 1 (percent). State: "Euclidean" is our oracle, "Plan2vec (L2)"
@@ -148,8 +148,5 @@ def markdown(table: list[dict[str, Any]],
 
 
 def dump(path: str, obj: Any) -> None:
-  """JSON to a temporary name, then renamed into place."""
-  tmp = f"{path}.tmp-{os.getpid()}"
-  with open(tmp, "w") as f:
-    json.dump(obj, f, indent=2)
-  os.replace(tmp, path)
+  """JSON, written atomically."""
+  files.write_json(path, obj)

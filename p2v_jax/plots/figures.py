@@ -13,7 +13,7 @@ Positions `pos` [N, 2] are ground truth used for plotting only.
 """
 
 import os
-import tempfile
+
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -21,6 +21,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
+
+from p2v_jax import files
 
 ARENA_HALF = 0.28
 DPI = 110
@@ -69,27 +71,8 @@ def _save(fig, path):
     The destination path as a str.
   """
   path = os.fspath(path)
-  folder = os.path.dirname(os.path.abspath(path))
-  os.makedirs(folder, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(
-      suffix='.png', prefix='.' + os.path.basename(path) + '.', dir=folder)
-  try:
-    with os.fdopen(fd, 'wb') as f:
-      fig.savefig(f, format='png', dpi=DPI)
-    # mkstemp creates the file 0600; give it ordinary permissions (those of
-    # the file it replaces, if any). Reading the umask is not thread-safe.
-    try:
-      mode = os.stat(path).st_mode & 0o777
-    except OSError:
-      mode = 0o644
-    os.chmod(tmp, mode)
-    os.replace(tmp, path)
-  except BaseException:
-    try:
-      os.remove(tmp)
-    except OSError:
-      pass
-    raise
+  with files.atomic_write(path, 'wb') as f:
+    fig.savefig(f, format='png', dpi=DPI)
   return path
 
 

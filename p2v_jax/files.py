@@ -1,0 +1,149 @@
+"""Files on disk: atomic writes, finished results reused, where a result
+came from, and the persistent compilation cache.
+
+Every file the library writes goes through `atomic_write`: it is written
+under a unique temporary name in the destination folder and renamed into
+place, so a reader never sees half a file, a crash leaves the previous
+version, and two jobs writing the same path cannot collide on a shared
+temporary name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import tempfile
+from typing import Any, Callable, IO, Iterator
+
+import numpy as np
+
+COMPILE_CACHE_ENV = "P2V_COMPILE_CACHE"
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
+  """Opens a unique temporary file beside `path`; renames it onto `path`
+  when the block ends without an exception, removes it otherwise.
+
+  The parent folder is created if needed; the file gets ordinary
+  permissions (those of the file it replaces, if any; else 0644).
+  """
+  if mode not in ("w", "wb"):
+    raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")
+  path = os.fspath(path)
+  folder = os.path.dirname(os.path.abspath(path))
+  os.makedirs(folder, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(dir=folder,
+                             prefix=f".{os.path.basename(path)}.tmp-")
+  try:
+    with os.fdopen(fd, mode) as f:
+      yield f
+    try:
+      perms = os.stat(path).st_mode & 0o777
+    except OSError:
+      perms = 0o644
+    os.chmod(tmp, perms)
+    os.replace(tmp, path)
+  except BaseException:
+    with contextlib.suppress(OSError):
+      os.unlink(tmp)
+    raise
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+  with atomic_write(path) as f:
+    f.write(text)
+
+
+def write_json(path: str | os.PathLike, value: Any, **dump_kw: Any) -> None:
+  """JSON of `value` (indent 2 unless given), atomically."""
+  dump_kw.setdefault("indent", 2)
+  write_text(path, json.dumps(value, **dump_kw) + "\n")
+
+
+def read_json(path: str | os.PathLike) -> Any:
+  with open(path) as f:
+    return json.load(f)
+
+
+def save_npy(path: str | os.PathLike, array: np.ndarray) -> None:
+  with atomic_write(path, "wb") as f:
+    np.save(f, array)
+
+
+def savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+  with atomic_write(path, "wb") as f:
+    np.savez(f, **arrays)
+
+
+def reuse_or_run(path: str | os.PathLike, run: Callable[[], Any],
+                 is_current: Callable[[Any], bool] | None = None) -> Any:
+  """The JSON result at `path` if it exists (and `is_current(result)`
+  accepts it), else `run()`, written to `path` atomically and returned."""
+  if os.path.exists(path):
+    result = read_json(path)
+    if is_current is None or is_current(result):
+      return result
+  result = run()
+  write_json(path, result)
+  return result
+
+
+def git_commit(root: str | os.PathLike | None = None) -> dict[str, Any]:
+  """{"commit": sha or None, "dirty": bool or None} of the checkout that
+  holds this package (None where it is not a git checkout)."""
+  root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+  def git(*args: str) -> str | None:
+    try:
+      out = subprocess.run(["git", "-C", os.fspath(root), *args],
+                           capture_output=True, text=True, timeout=10,
+                           check=True)
+    except (OSError, subprocess.SubprocessError):
+      return None
+    return out.stdout.strip()
+
+  sha = git("rev-parse", "HEAD")
+  if not sha:
+    return {"commit": None, "dirty": None}
+  status = git("status", "--porcelain", "--untracked-files=no")
+  return {"commit": sha, "dirty": None if status is None else bool(status)}
+
+
+def package_versions() -> dict[str, str]:
+  """Versions of the packages a result depends on."""
+  import importlib.metadata  # pylint: disable=import-outside-toplevel
+  out = {}
+  for name in ("jax", "jaxlib", "flax", "optax", "mujoco", "numpy"):
+    try:
+      out[name] = importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+      out[name] = "not installed"
+  return out
+
+
+def default_compile_cache_dir() -> str:
+  """$P2V_COMPILE_CACHE if set, else <user cache dir>/p2v_jax/jax_cache."""
+  if os.environ.get(COMPILE_CACHE_ENV):
+    return os.environ[COMPILE_CACHE_ENV]
+  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(
+      os.path.expanduser("~"), ".cache")
+  return os.path.join(base, "p2v_jax", "jax_cache")
+
+
+def enable_compile_cache(path: str | None = None) -> str | None:
+  """Turns on JAX's persistent compilation cache in `path` (default:
+  `default_compile_cache_dir()`); "off" (or $P2V_COMPILE_CACHE=off) leaves
+  it off. Every compile is cached, however fast, so a second run of a
+  config compiles nothing it compiled before. Returns the folder used."""
+  import jax  # pylint: disable=import-outside-toplevel
+  path = path or default_compile_cache_dir()
+  if path == "off":
+    return None
+  os.makedirs(path, exist_ok=True)
+  jax.config.update("jax_compilation_cache_dir", path)
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+  jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+  return path
