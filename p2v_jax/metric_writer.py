@@ -84,3 +84,48 @@ class Progress:
                      for k, v in info.items())
     print(f"[{self.stage}] {step}/{self.total} ({rate:.1f}/s, eta {eta:.0f}s)"
           f" {extra}", file=sys.stderr, flush=True)
+
+
+class CompileStats:
+  """Counts and times JAX compiles while active (a context manager).
+
+  `backend_compile_s` is XLA's compile time, which a hit in the persistent
+  compilation cache replaces by the time to read the cached executable;
+  `trace_s` is tracing plus lowering to MLIR, which every first call in a
+  process pays, cache or not. `cache_hits` counts persistent-cache hits.
+  """
+
+  _EVENTS = {"/jax/core/compile/backend_compile_duration": "backend_compile_s",
+             "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+             "/jax/core/compile/jaxpr_to_mlir_module_duration": "trace_s"}
+
+  def __init__(self):
+    self.backend_compile_s = 0.0
+    self.trace_s = 0.0
+    self.compiles = 0
+    self.cache_hits = 0
+
+  def _on_duration(self, event: str, duration: float, **_: Any) -> None:
+    field = self._EVENTS.get(event)
+    if field is not None:
+      setattr(self, field, getattr(self, field) + duration)
+      if field == "backend_compile_s":
+        self.compiles += 1
+
+  def _on_event(self, event: str, **_: Any) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+      self.cache_hits += 1
+
+  def __enter__(self) -> "CompileStats":
+    jax.monitoring.register_event_duration_secs_listener(self._on_duration)
+    jax.monitoring.register_event_listener(self._on_event)
+    return self
+
+  def __exit__(self, *exc: Any) -> None:
+    jax.monitoring.unregister_event_duration_listener(self._on_duration)
+    jax.monitoring.unregister_event_listener(self._on_event)
+
+  def summary(self) -> dict[str, float | int]:
+    return {"backend_compile_s": round(self.backend_compile_s, 3),
+            "trace_s": round(self.trace_s, 3), "compiles": self.compiles,
+            "cache_hits": self.cache_hits}

@@ -33,7 +33,7 @@ from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
-from p2v_jax.metric_writer import MetricWriter
+from p2v_jax.metric_writer import CompileStats, MetricWriter
 from p2v_jax.training import run_resumable
 
 DatasetFactory = Callable[[ml_collections.ConfigDict], TrajectoryDataset]
@@ -202,11 +202,22 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
 
   `stop_after` ends the run after one of STAGES (its outputs stay in the
   workdir for the next call to resume from); the returned dict then holds
-  what was computed so far.
+  what was computed so far. JAX's persistent compilation cache is on
+  (`config.compile_cache`: a folder, "off", or "" for
+  files.default_compile_cache_dir()); results.json's `compile` says how long
+  this run spent compiling.
   """
   if stop_after not in STAGES:
     raise ValueError(f"stop_after must be one of {STAGES}, got "
                      f"{stop_after!r}")
+  files.enable_compile_cache(config.get("compile_cache") or None)
+  with CompileStats() as compile_stats:
+    return _run_stages(config, workdir, make_dataset, stop_after,
+                       make_heldout, compile_stats)
+
+
+def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
+                compile_stats: CompileStats) -> dict[str, Any]:
   os.makedirs(workdir, exist_ok=True)
   write_config(config, workdir, check_only=True)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
@@ -259,6 +270,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
             config, load_heldout(config, workdir, make_heldout), metric,
             lm_params, net, params, graph, ds, inputs))
   results.update(graph=graph_stats, local_metric=accuracy,
+                 compile=compile_stats.summary(),
                  timings_s=dict(timings, total=round(sum(timings.values()),
                                                       3)))
   files.write_text(os.path.join(workdir, "results.json"),
