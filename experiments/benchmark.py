@@ -4,11 +4,14 @@ r"""Times each stage of the pipeline and writes the entries as a JSON list.
       --layout=c_maze --repeats=3 --smoke --noimage --nopipeline]
 
 --smoke uses n=1000 and one repeat unless --n / --repeats are given.
+--only=graph_build[,matmul_f32] runs just those entries (no dataset, no
+image, no pipeline); --graph_n sets graph_build's nodes (default: n).
 --image (the default) also renders n 64x64 frames of the same rollouts
 (timed: the `render_image` entry) and times the image networks of the
 `<layout>_image` config on them.
 """
 
+import dataclasses
 import os
 import sys
 import tempfile
@@ -36,6 +39,10 @@ _IMAGE = flags.DEFINE_bool(
 _PIPELINE = flags.DEFINE_bool(
     "pipeline", True, "Also time one whole c_maze_state pipeline run "
     "(~1 min; the smoke config with --smoke).")
+_ONLY = flags.DEFINE_list(
+    "only", None, "Run just these standalone entries (graph_build, "
+    "matmul_f32), in order.")
+_GRAPH_N = flags.DEFINE_integer("graph_n", 0, "Nodes of graph_build (0: n).")
 flags.mark_flag_as_required("out")
 
 
@@ -50,6 +57,15 @@ def main(argv):
   else:
     settings = benchmark.Settings(n=_N.value, layout=_LAYOUT.value,
                                   repeats=_REPEATS.value)
+  settings = dataclasses.replace(settings, graph_n=_GRAPH_N.value)
+  if _ONLY.value:
+    entries = benchmark.run_only(
+        settings, _ONLY.value,
+        log=lambda line: print(line, file=sys.stderr, flush=True))
+    files.write_json(_OUT.value, entries, allow_nan=False)
+    print(benchmark.format_table(entries))
+    print(f"wrote {os.path.abspath(_OUT.value)}")
+    return
   dataset = common.make_dataset(common.nav_data_config(
       settings.layout, max(settings.n // 10, 1), settings.seed))
 

@@ -24,7 +24,8 @@ POSITIVE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s",
             "greedy_speedup_vs_dijkstra", "fraction_of_matmul",
             "images_per_s", "render_s", "seconds", "flops_per_call",
             "flops_per_step", "encoder_flops_per_image")
-ALL_NAMES = benchmark.REQUIRED_NAMES + benchmark.IMAGE_NAMES
+ALL_NAMES = (benchmark.REQUIRED_NAMES + benchmark.GRAPH_NAMES
+             + benchmark.IMAGE_NAMES)
 
 
 def _image_data_config(settings):

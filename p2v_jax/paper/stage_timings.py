@@ -13,7 +13,9 @@ compile).
 
 Entry names are a stable contract: `matmul_f32`,
 `local_metric_train_step_state`, `local_metric_allpairs_state`,
-`plan2vec_update_state`, `greedy_plan_query` and `dijkstra_query_scipy`;
+`plan2vec_update_state`, `greedy_plan_query` and `dijkstra_query_scipy`,
+then (GRAPH_NAMES) `graph_build` (graph_timings: the host graph build on
+synthetic candidates);
 given an image dataset, also (IMAGE_NAMES) `render_image`,
 `local_metric_train_step_image`, `image_neighbor_search` and
 `plan2vec_update_image`, with the networks of the image config (siamese conv
@@ -43,12 +45,14 @@ from p2v_jax import nets
 from p2v_jax import planning
 from p2v_jax import plan2vec as p2v
 from p2v_jax.data import pairs as pairs_lib
+from p2v_jax.paper import graph_timings
 
 Entry = dict[str, Any]
 
 REQUIRED_NAMES = ("matmul_f32", "local_metric_train_step_state",
                   "local_metric_allpairs_state", "plan2vec_update_state",
                   "greedy_plan_query", "dijkstra_query_scipy")
+GRAPH_NAMES = ("graph_build",)
 IMAGE_NAMES = ("render_image", "local_metric_train_step_image",
                "image_neighbor_search", "plan2vec_update_image")
 ROLLOUT_LEN = 10
@@ -88,6 +92,10 @@ class Settings:
       unrolled and kept short).
     image_lm_train_steps: further image local-metric training (untimed)
       before the image neighbour search.
+    graph_n: nodes of the synthetic graph build (0: n).
+    graph_candidates: candidates per node of the synthetic graph build
+      (the planning-cost sweep's 64); its K is num_neighbors, its radius
+      `radius`.
   """
 
   n: int = 10000
@@ -113,6 +121,8 @@ class Settings:
   image_lm_batch: int = 128
   image_lm_steps_per_call: int = 10
   image_lm_train_steps: int = 300
+  graph_n: int = 0
+  graph_candidates: int = 64
 
 
 def smoke_settings(**overrides: Any) -> Settings:
@@ -661,6 +671,40 @@ def bench_pipeline(run_pipeline: Callable[[], dict[str, Any]]) -> Entry:
           "device": jax.devices()[0].platform, "repeats": 1}
 
 
+def bench_graph_build(settings: Settings) -> Entry:
+  """`graph_build` at settings.graph_n (or n) nodes."""
+  s = settings
+  return graph_timings.bench_graph_build(
+      s.graph_n or s.n, s.graph_candidates, s.num_neighbors, s.radius,
+      s.repeats, s.seed)
+
+
+STANDALONE = {"matmul_f32": lambda s: bench_matmul(
+                  s.matmul_size, max(s.repeats, s.matmul_min_repeats),
+                  s.seed),
+              "graph_build": bench_graph_build}
+
+
+def run_only(settings: Settings, names: list[str],
+             log: Callable[[str], None] | None = None) -> list[Entry]:
+  """The entries `names` (keys of STANDALONE: no dataset needed), in order.
+
+  Raises:
+    ValueError: a name is not in STANDALONE.
+  """
+  unknown = [name for name in names if name not in STANDALONE]
+  if unknown:
+    raise ValueError(f"cannot run {unknown} alone; choose from "
+                     f"{sorted(STANDALONE)}")
+  entries = []
+  for name in names:
+    entries.append({k: _plain(v) for k, v in
+                    STANDALONE[name](settings).items()})
+    if log is not None:
+      log(f"[benchmark] {name} done")
+  return entries
+
+
 def run_all(settings: Settings, dataset: Any,
             log: Callable[[str], None] | None = None,
             run_pipeline: Callable[[], dict[str, Any]] | None = None,
@@ -684,7 +728,7 @@ def run_all(settings: Settings, dataset: Any,
       `generate(obs="image")` fills.
 
   Returns:
-    One dict per entry of REQUIRED_NAMES (then IMAGE_NAMES with
+    One dict per entry of REQUIRED_NAMES, GRAPH_NAMES (then IMAGE_NAMES with
     image_dataset, then `pipeline_state` with run_pipeline).
 
   Raises:
@@ -713,6 +757,7 @@ def run_all(settings: Settings, dataset: Any,
   greedy, dijkstra = bench_greedy_and_dijkstra(ctx)
   record(greedy)
   record(dijkstra)
+  record(bench_graph_build(settings))
   if image_dataset is not None:
     for entry in image_entries(settings, image_dataset, image_config,
                                render_timing):
@@ -726,7 +771,7 @@ def run_all(settings: Settings, dataset: Any,
 
 
 _HEADLINE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s",
-             "images_per_s")
+             "images_per_s", "nodes_per_s")
 
 
 def format_table(entries: list[Entry]) -> str:

@@ -1,0 +1,106 @@
+"""Timing of the host graph build: rerank -> symmetrize -> from_neighbors.
+
+This is the graph-building path of `eval.planning_cost.candidate_graph`
+after the candidates are scored, timed on synthetic inputs shaped like the
+real ones, so that it runs at any n without a trained metric: each node
+has `num_candidates` distinct candidates near it in index order (as nearest
+observations of one rollout are), a uniform score in [0, 2 * radius) for
+each (about half fall inside the radius), and its previous and next frame
+in rollouts of 10 as forced neighbours (-1 at a rollout's ends).
+
+Entry `graph_build`: `seconds` (the whole build) and its split
+`rerank_seconds`, `symmetrize_seconds` and `from_neighbors_seconds` (the
+last includes the copies to the JAX device), from the fastest of `repeats`
+builds; the first build is kept as `first_call_s`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from p2v_jax import graph as graph_lib
+from p2v_jax import neighbors
+
+Entry = dict[str, Any]
+ROLLOUT_LEN = 10
+
+
+def synthetic_candidates(n: int, num_candidates: int, radius: float,
+                         seed: int) -> tuple[np.ndarray, np.ndarray,
+                                             np.ndarray]:
+  """Candidate lists, their scores and forced neighbours for n nodes.
+
+  Args:
+    n: nodes (at least 3).
+    num_candidates: M wanted per node (capped where n is too small).
+    radius: scores are uniform in [0, 2 * radius).
+    seed: numpy seed.
+
+  Returns:
+    cand int32 [N, M'] (distinct per row, self excluded), scores float32
+    [N, M'], forced int32 [N, 2] (previous and next frame, -1 for none).
+  """
+  rng = np.random.default_rng(seed)
+  window = max(min(2 * num_candidates, (n - 1) // 2), 1)
+  m = min(num_candidates, 2 * window)
+  offsets = np.concatenate([np.arange(-window, 0), np.arange(1, window + 1)])
+  picked = rng.permuted(np.tile(offsets, (n, 1)), axis=1)[:, :m]
+  cand = ((np.arange(n)[:, None] + picked) % n).astype(np.int32)
+  scores = rng.uniform(0.0, 2.0 * radius, (n, m)).astype(np.float32)
+  node = np.arange(n)
+  prev = np.where(node % ROLLOUT_LEN > 0, node - 1, -1)
+  nxt = np.where(((node + 1) % ROLLOUT_LEN > 0) & (node + 1 < n), node + 1,
+                 -1)
+  return cand, scores, neighbors.trajectory_neighbors(prev, nxt)
+
+
+def build_graph(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray,
+                num_neighbors: int, radius: float
+                ) -> tuple[graph_lib.Graph, dict[str, float]]:
+  """The host graph build of `candidate_graph`, each stage timed.
+
+  Returns:
+    (graph, {"rerank_seconds", "symmetrize_seconds",
+    "from_neighbors_seconds", "seconds"}).
+  """
+  t0 = time.perf_counter()
+  out = neighbors.rerank(cand, scores, forced, num_neighbors=num_neighbors,
+                         radius=radius)
+  t1 = time.perf_counter()
+  idx, score, valid = graph_lib.symmetrize(out["idx"], out["score"],
+                                           out["valid"], num_neighbors)
+  t2 = time.perf_counter()
+  graph = jax.block_until_ready(graph_lib.from_neighbors(idx, score, valid))
+  t3 = time.perf_counter()
+  return graph, {"rerank_seconds": t1 - t0, "symmetrize_seconds": t2 - t1,
+                 "from_neighbors_seconds": t3 - t2, "seconds": t3 - t0}
+
+
+def bench_graph_build(n: int, num_candidates: int, num_neighbors: int,
+                      radius: float, repeats: int, seed: int = 0) -> Entry:
+  """Times `build_graph` on `synthetic_candidates(n, ...)`: the fastest of
+  `repeats` builds after a first one."""
+  cand, scores, forced = synthetic_candidates(n, num_candidates, radius, seed)
+  runs = []
+  for _ in range(1 + max(repeats, 1)):
+    graph, split = build_graph(cand, scores, forced, num_neighbors, radius)
+    runs.append(split)
+  best = min(runs[1:], key=lambda r: r["seconds"])
+  return dict(
+      name="graph_build", n=n, num_candidates=int(cand.shape[1]),
+      num_neighbors=num_neighbors, radius=radius,
+      edges=int(np.asarray(graph.mask).sum()), **best,
+      nodes_per_s=n / best["seconds"], first_call_s=runs[0]["seconds"],
+      inputs=("synthetic (graph_timings.synthetic_candidates): distinct "
+              "candidates near each node, uniform scores in [0, 2 * "
+              "radius), prev / next frame of rollouts of 10 forced"),
+      note=("neighbors.rerank -> graph.symmetrize -> graph.from_neighbors "
+            "(host numpy, then the copy to the JAX device), as in "
+            "planning_cost.candidate_graph after scoring"),
+      device=jax.devices()[0].platform, repeats=int(max(repeats, 1)),
+      timing=(f"fastest of {max(repeats, 1)} builds after a first one; the "
+              "split is that build's"))
