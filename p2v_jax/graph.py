@@ -45,20 +45,34 @@ def symmetrize(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
   """Adds the reverse of every edge (the union of i->j and j->i).
 
   A pair scored from both sides keeps its lower score. Rows keep at most
-  `max_degree` edges, lowest scores first. Host arrays in, host arrays out,
-  in the layout of `neighbors.search_neighbors`.
+  `max_degree` edges, lowest scores first (ties by node index). Host arrays
+  in, host arrays out, in the layout of `neighbors.search_neighbors`; numpy
+  over all edges at once.
+
+  Args:
+    idx: int [N, K] neighbours; score: float32 [N, K]; valid: bool [N, K].
+    max_degree: D, the out slots of each row.
+
+  Returns:
+    idx int32 [N, D], score float32 [N, D], valid bool [N, D]; invalid
+    slots point at the row's own node with an infinite score.
   """
-  n, _ = idx.shape
-  src = np.repeat(np.arange(n), idx.shape[1]).reshape(idx.shape)[valid]
-  dst, sc = idx[valid], score[valid]
-  src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
-  sc = np.concatenate([sc, sc])
-  order = np.lexsort((sc, dst, src))  # by src, then dst, then score
+  n, k = idx.shape
+  rows = np.repeat(np.arange(n, dtype=np.int64), k).reshape(idx.shape)
+  forward, back = rows[valid], idx[valid].astype(np.int64)
+  src, dst = np.concatenate([forward, back]), np.concatenate([back, forward])
+  sc = np.concatenate([score[valid], score[valid]])
+  # By src, then dst, then score (two stable sorts, last key first); the
+  # first edge of each (src, dst) run holds its lowest score.
+  order = _stable_argsort(_sortable(sc))
+  order = order[_stable_argsort(src[order] * n + dst[order])]
   src, dst, sc = src[order], dst[order], sc[order]
   first = np.ones(len(src), bool)
   first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
   src, dst, sc = src[first], dst[first], sc[first]
-  order = np.lexsort((sc, src))
+  # By src, then score; ties stay in dst order.
+  order = _stable_argsort(_sortable(sc))
+  order = order[_stable_argsort(src[order])]
   src, dst, sc = src[order], dst[order], sc[order]
   start = np.searchsorted(src, np.arange(n))
   slot = np.arange(len(src)) - start[src]
@@ -70,6 +84,27 @@ def symmetrize(idx: np.ndarray, score: np.ndarray, valid: np.ndarray,
   out_score[src[keep], slot[keep]] = sc[keep]
   out_valid[src[keep], slot[keep]] = True
   return out_idx, out_score, out_valid
+
+
+def _sortable(score: np.ndarray) -> np.ndarray:
+  """int64 [E] keys in [0, 2^32) that order float32 `score` [E] as numpy
+  sorts floats (-0.0 equal to 0.0, NaN last), equal exactly where the
+  scores compare equal or are both NaN."""
+  score = np.asarray(score, np.float32)
+  bits = (score + np.float32(0.0)).view(np.uint32)  # -0.0 + 0.0 = 0.0
+  bits = np.where(bits >> 31, ~bits, bits | np.uint32(1 << 31))
+  return np.where(np.isnan(score), 2**32 - 1, bits.astype(np.int64))
+
+
+def _stable_argsort(key: np.ndarray) -> np.ndarray:
+  """`np.argsort(key, kind="stable")` of non-negative int64 keys [E]: one
+  np.sort of key and position packed into an int64 where both fit (several
+  times faster than the argsort), else the argsort itself."""
+  shift = max(len(key) - 1, 1).bit_length()
+  if (key.min(initial=0) < 0
+      or int(key.max(initial=0)).bit_length() + shift > 63):
+    return np.argsort(key, kind="stable")
+  return np.sort((key << shift) | np.arange(len(key))) & ((1 << shift) - 1)
 
 
 def edge_list(graph: Graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

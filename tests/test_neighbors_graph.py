@@ -245,3 +245,146 @@ def test_dijkstra_costs_and_weights():
       costs[0], [0, 0.05, 0.35, 1.85, 2.55, np.inf], rtol=1e-6)
   with pytest.raises(ValueError, match="weights"):
     graph_lib.to_csr(graph, "meters")
+
+
+# rerank and edge_recall against plain-Python references.
+
+
+def reference_rerank(cand, scores, forced, k, radius):
+  """rerank's contract, one row at a time in plain Python."""
+  n = len(cand)
+  idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k, 1)
+  score = np.full((n, k), np.inf, np.float32)
+  valid = np.zeros((n, k), bool)
+  for i in range(n):
+    row = list(zip(cand[i].tolist(), np.float32(scores[i]).tolist()))
+    last_score = dict(row)  # a node listed twice: its last listing's score
+    keep = [j for j in forced[i].tolist() if j >= 0][:k]
+    inside = sorted((s, pos, j) for pos, (j, s) in enumerate(row)
+                    if s <= radius)  # by score, ties in candidate order
+    for _, _, j in inside:
+      if len(keep) == k:
+        break
+      if j not in keep:
+        keep.append(j)
+    for slot, j in enumerate(keep):
+      idx[i, slot] = j
+      score[i, slot] = last_score.get(j, radius)
+      valid[i, slot] = True
+  return idx, score, valid
+
+
+def random_rerank_inputs(rng, n, m, f, nodes):
+  """Candidates drawn from `nodes` values (repeats when nodes is small),
+  scores on a coarse grid (ties) with some NaN, forced nodes some of which
+  are not candidates, some -1 (also between valid ones) and some repeated."""
+  cand = rng.integers(0, nodes, (n, m)).astype(np.int32)
+  scores = (rng.integers(0, 25, (n, m)) / 10).astype(np.float32)
+  scores[rng.random((n, m)) < 0.05] = np.nan
+  forced = rng.integers(-2, nodes + 3, (n, f)).astype(np.int32)
+  forced = np.where(forced < 0, -1, forced)
+  from_cand = rng.random((n, f)) < 0.4
+  forced = np.where(from_cand, cand[:, np.arange(f) % m], forced)
+  if f > 1:
+    forced[::7, 1] = forced[::7, 0]  # the same node forced twice
+  return cand, scores, forced
+
+
+@pytest.mark.parametrize("seed,n,m,f,nodes,k,radius", [
+    (0, 200, 10, 2, 8, 4, 1.0),      # many repeats, K binds
+    (1, 200, 10, 2, 1000, 16, 1.0),  # few repeats, rows short of K
+    (2, 200, 12, 3, 20, 2, 1.5),     # K below the forced count
+    (3, 100, 6, 2, 50, 5, np.inf),   # every finite score inside
+    (4, 100, 1, 1, 3, 3, 0.5),
+    (5, 50, 8, 0, 30, 4, 1.0)])      # no forced neighbours
+def test_rerank_matches_reference(seed, n, m, f, nodes, k, radius):
+  rng = np.random.default_rng(seed)
+  cand, scores, forced = random_rerank_inputs(rng, n, m, f, nodes)
+  out = neighbors.rerank(cand, scores, forced, num_neighbors=k,
+                         radius=radius)
+  idx, score, valid = reference_rerank(cand, scores, forced, k, radius)
+  assert out["idx"].dtype == np.int32 and out["valid"].dtype == bool
+  assert out["score"].dtype == np.float32
+  np.testing.assert_array_equal(out["idx"], idx)
+  np.testing.assert_array_equal(out["valid"], valid)
+  np.testing.assert_array_equal(out["score"], score)  # NaN == NaN here
+
+
+def test_rerank_matches_reference_on_distinct_candidates():
+  # As the planning-cost graph builds them: distinct candidates, self
+  # excluded, prev / next frame forced, many forced among the candidates.
+  from p2v_jax.paper import graph_timings
+  cand, scores, forced = graph_timings.synthetic_candidates(
+      300, 16, 1.0, seed=0)
+  out = neighbors.rerank(cand, scores, forced, num_neighbors=8, radius=1.0)
+  idx, score, valid = reference_rerank(cand, scores, forced, 8, 1.0)
+  np.testing.assert_array_equal(out["idx"], idx)
+  np.testing.assert_array_equal(out["score"], score)
+  np.testing.assert_array_equal(out["valid"], valid)
+  assert 0 < valid.sum(1).min() and valid.sum(1).max() == 8
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_edge_recall_matches_sets(seed):
+  rng = np.random.default_rng(seed)
+  found_idx = rng.integers(0, 15, (40, 6))
+  found_valid = rng.random((40, 6)) < 0.7
+  exact_idx = rng.integers(0, 15, (30, 5))  # fewer rows: zip stops there
+  exact_valid = rng.random((30, 5)) < 0.7
+  hit = total = 0
+  for fi, fv, ei, ev in zip(found_idx, found_valid, exact_idx, exact_valid):
+    exact = set(ei[ev].tolist())
+    total += len(exact)
+    hit += len(exact & set(fi[fv].tolist()))
+  assert neighbors.edge_recall(found_idx, found_valid, exact_idx,
+                               exact_valid) == hit / total
+  assert neighbors.edge_recall(found_idx, found_valid, exact_idx,
+                               np.zeros_like(exact_valid)) == 0.0
+
+
+def reference_symmetrize(idx, score, valid, max_degree):
+  """symmetrize's contract in plain Python: the union of i->j and j->i, a
+  pair's lowest score, each row's lowest scores first (ties by node)."""
+  best = {}
+  for i, j, s in zip(*np.nonzero(valid), score[valid].tolist()):
+    j = int(idx[i, j])
+    for edge in ((int(i), j), (j, int(i))):
+      if edge not in best or s < best[edge] or np.isnan(best[edge]):
+        best[edge] = s
+  n = len(idx)
+  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], max_degree, 1)
+  out_score = np.full((n, max_degree), np.inf, np.float32)
+  out_valid = np.zeros((n, max_degree), bool)
+  for i in range(n):
+    row = sorted((np.isnan(s), 0.0 if np.isnan(s) else s, j)
+                 for (a, j), s in best.items() if a == i)[:max_degree]
+    for slot, (_, _, j) in enumerate(row):
+      out_idx[i, slot], out_score[i, slot] = j, best[(i, j)]
+      out_valid[i, slot] = True
+  return out_idx, out_score, out_valid
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_symmetrize_matches_reference(seed):
+  rng = np.random.default_rng(seed)
+  n, k = int(rng.integers(1, 40)), int(rng.integers(1, 8))
+  idx = rng.integers(0, n, (n, k)).astype(np.int32)  # repeats, self-loops
+  score = (rng.integers(-3, 6, (n, k)) / 2).astype(np.float32)  # ties
+  score[rng.random((n, k)) < 0.05] = np.nan
+  score[rng.random((n, k)) < 0.05] = np.inf
+  valid = rng.random((n, k)) < 0.7
+  max_degree = int(rng.integers(1, 10))
+  got = graph_lib.symmetrize(idx, score, valid, max_degree)
+  want = reference_symmetrize(idx, score, valid, max_degree)
+  for a, b in zip(got, want):
+    assert a.dtype == b.dtype and a.shape == b.shape
+    np.testing.assert_array_equal(a, b)
+
+
+def test_stable_argsort_packs_or_falls_back():
+  rng = np.random.default_rng(0)
+  for top in (5, 2**40, 2**62):  # packed, packed, too wide: argsort
+    key = rng.integers(0, top, 1000)
+    key[::3] = key[0]  # ties
+    np.testing.assert_array_equal(graph_lib._stable_argsort(key),
+                                  np.argsort(key, kind="stable"))
