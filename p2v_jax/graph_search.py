@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+from typing import Callable
 
 import numpy as np
 import scipy.sparse
@@ -151,25 +152,45 @@ def region_heuristic(emb: np.ndarray, goal: int, region: np.ndarray,
   return np.maximum(h - h[np.asarray(region, bool)].max(initial=0.0), 0.0)
 
 
-def greedy_descent(csr: Csr, start: int, goal: int | np.ndarray,
-                   heuristic: np.ndarray, horizon: int) -> SearchResult:
-  """1-step greedy on `heuristic` (Plan2Vec's planner) as a counted search:
-  each step moves to the out-neighbour with the lowest h; `expanded` counts
-  the distinct nodes whose neighbours were looked at."""
-  is_goal = _goal_mask(csr.num_nodes, goal)
+def greedy_descent(csr: Csr, start: int,
+                   goal: int | np.ndarray | Callable[[int], bool],
+                   heuristic: np.ndarray | Callable[[np.ndarray], np.ndarray],
+                   horizon: int) -> SearchResult:
+  """1-step greedy on `heuristic` (Plan2Vec's planner) as a counted search.
+
+  Each step moves to the out-neighbour with the lowest h (the first of equal
+  ones, as `plan2vec.greedy_step` on device); `expanded` counts the distinct
+  nodes whose neighbours were looked at. The one host implementation of the
+  greedy walk: `eval.planning_cost.host_walk` times it with callables.
+
+  Args:
+    goal: a node, or bool [N] marking the nodes that count as arrival, or
+      `arrived(node) -> bool`, asked only of the nodes the walk reaches (an
+      environment's done signal).
+    heuristic: float [N] h of every node, or `h(nodes int32 [M]) -> float
+      [M]`, called only on the current node's out-neighbours (what a timed
+      planner computes, rather than h of every node up front).
+    horizon: the most steps.
+  """
+  if callable(goal):
+    arrived = goal
+  else:
+    arrived = _goal_mask(csr.num_nodes, goal).__getitem__
+  h_of = heuristic if callable(heuristic) else heuristic.__getitem__
+  indptr, indices, cost = csr.indptr, csr.indices, csr.cost
   node, path, total = start, [start], 0.0
   seen = set()
   for _ in range(horizon):
-    if is_goal[node]:
+    if arrived(node):
       break
     seen.add(node)
-    lo, hi = csr.indptr[node], csr.indptr[node + 1]
+    lo, hi = indptr[node], indptr[node + 1]
     if lo == hi:
       break
-    k = lo + int(np.argmin(heuristic[csr.indices[lo:hi]]))
-    total += float(csr.cost[k])
-    node = int(csr.indices[k])
+    k = lo + int(np.argmin(h_of(indices[lo:hi])))
+    total += float(cost[k])
+    node = int(indices[k])
     path.append(node)
-  if not is_goal[node]:
+  if not arrived(node):
     return SearchResult(path, float("inf"), len(seen))
   return SearchResult(path, total, len(seen))

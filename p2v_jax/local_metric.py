@@ -8,6 +8,7 @@ A smaller score means closer: ~0 same frame, ~k/K k steps apart, ~2 far.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -199,18 +200,33 @@ def make_train_chunk(metric: LocalMetric,
   return jax.jit(chunk, donate_argnums=0)
 
 
+@functools.partial(jax.jit, static_argnames=("metric",))
+def batch_scores(metric: LocalMetric, params, obs_a: jax.Array,
+                 obs_b: jax.Array) -> jax.Array:
+  """Jitted `metric.scores`: [B, ...] x [B, ...] -> float32 [B].
+
+  One compile per (metric, batch shape); `metric` is static (hashed by its
+  network's identity and its loss type).
+  """
+  return metric.scores(params, obs_a, obs_b)
+
+
 def score_pairs(metric: LocalMetric, params, obs: np.ndarray,
                 first: np.ndarray, second: np.ndarray,
                 batch_size: int = 4096) -> np.ndarray:
-  """Scores of explicit pairs, in fixed-size padded batches: float32 [M]."""
-  fn = jax.jit(lambda p, a, b: metric.scores(p, a, b))
+  """Scores of explicit pairs, in fixed-size padded batches: float32 [M].
+
+  Every batch has `batch_size` rows, so any number of pairs reuses one
+  compile of `batch_scores`.
+  """
   out = []
   for lo in range(0, len(first), batch_size):
     i, j = first[lo:lo + batch_size], second[lo:lo + batch_size]
     pad = batch_size - len(i)
     i = np.pad(i, (0, pad))
     j = np.pad(j, (0, pad))
-    out.append(np.asarray(fn(params, obs[i], obs[j]))[:batch_size - pad])
+    scores = batch_scores(metric, params, obs[i], obs[j])
+    out.append(np.asarray(scores)[:batch_size - pad])
   return np.concatenate(out) if out else np.zeros((0,), np.float32)
 
 

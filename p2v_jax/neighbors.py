@@ -25,7 +25,6 @@ from p2v_jax.local_metric import LocalMetric, score_pairs
 def encode_all(metric: LocalMetric, params, obs: np.ndarray,
                chunk_size: int = 4096) -> Any:
   """Features of every node, in fixed-size padded chunks; leaves [N, ...]."""
-  fn = _jitted_encode(metric)
   n = len(obs)
   chunk_size = min(chunk_size, n)  # small sets: no padding to a full chunk
   parts = []
@@ -34,15 +33,16 @@ def encode_all(metric: LocalMetric, params, obs: np.ndarray,
     pad = chunk_size - len(block)
     if pad:
       block = np.concatenate([block, np.repeat(block[:1], pad, axis=0)])
-    out = fn(params, block)
+    out = _encode_block(metric, params, block)
     parts.append(jax.tree_util.tree_map(lambda x, p=pad: x[:chunk_size - p],
                                         out))
   return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
 
 
-@functools.lru_cache(maxsize=None)
-def _jitted_encode(metric: LocalMetric):
-  return jax.jit(metric.encode)
+@functools.partial(jax.jit, static_argnames=("metric",))
+def _encode_block(metric: LocalMetric, params, obs: jax.Array) -> Any:
+  """Jitted `metric.encode` of one chunk [C, ...]: leaves [C, ...]."""
+  return metric.encode(params, obs)
 
 
 def select_neighbors(scores: jax.Array, query_idx: jax.Array,
@@ -118,12 +118,13 @@ def pad_keys(features: Any, key_block: int) -> tuple[Any, jax.Array]:
   return padded, jnp.arange(n + pad) < n
 
 
-@functools.lru_cache(maxsize=None)
-def _nearest_chunk(metric: LocalMetric, key_block: int):
-  def chunk(params, query, keys, key_valid):
-    scores = block_scores(metric, params, query, keys, key_valid, key_block)
-    return jnp.argmin(scores, axis=1), jnp.min(scores, axis=1)
-  return jax.jit(chunk)
+@functools.partial(jax.jit, static_argnames=("metric", "key_block"))
+def _nearest_chunk(metric: LocalMetric, params, query: Any, keys: Any,
+                   key_valid: jax.Array, *,
+                   key_block: int) -> tuple[jax.Array, jax.Array]:
+  """Closest of N_pad keys to each of C queries: argmin int [C], min [C]."""
+  scores = block_scores(metric, params, query, keys, key_valid, key_block)
+  return jnp.argmin(scores, axis=1), jnp.min(scores, axis=1)
 
 
 def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
@@ -137,7 +138,6 @@ def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
   query_features, _ = encode_all(metric, params, query_obs)
   _, key_features = encode_all(metric, params, node_obs)
   keys, key_valid = pad_keys(key_features, key_block)
-  fn = _nearest_chunk(metric, key_block)
   p = len(query_obs)
   idx, score = np.empty(p, np.int32), np.empty(p, np.float32)
   for lo in range(0, p, chunk_size):
@@ -146,39 +146,63 @@ def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
     q = jax.tree_util.tree_map(
         lambda f, r=rows, pd=pad: jnp.pad(
             f[r], [(0, pd)] + [(0, 0)] * (f.ndim - 1)), query_features)
-    i, sc = jax.device_get(fn(params, q, keys, key_valid))
+    i, sc = jax.device_get(_nearest_chunk(metric, params, q, keys, key_valid,
+                                          key_block=key_block))
     idx[rows], score[rows] = i[:len(rows)], sc[:len(rows)]
   return idx, score
 
 
-@functools.lru_cache(maxsize=None)
+@functools.partial(jax.jit, static_argnames=(
+    "metric", "num_neighbors", "radius", "key_block", "min_score",
+    "min_neighbors", "fallback_radius"))
+def search_chunk(metric: LocalMetric, params, features: tuple[Any, Any],
+                 key_valid: jax.Array, query_idx: jax.Array,
+                 forced: jax.Array, *, num_neighbors: int, radius: float,
+                 key_block: int, min_score: float = -np.inf,
+                 min_neighbors: int = 0, fallback_radius: float = -np.inf
+                 ) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """Neighbours of C query rows against all (padded) keys.
+
+  Args:
+    features: (query features [N, ...], key features [N_pad, ...]) from
+      `encode_all`, keys padded by `pad_keys`.
+    key_valid: bool [N_pad], which keys are real.
+    query_idx: int32 [C] rows to search; forced: int32 [C, F] (see
+      `select_neighbors`, as are the band arguments).
+
+  Keys are scored in blocks of `key_block` inside `lax.map`, so each block's
+  [C, key_block, hidden] activations stay in cache (about 2.5x faster on CPU
+  than one [C, N, hidden] pass). One compile per (metric, K, band, block)
+  and shapes, so repeated searches reuse it.
+
+  Returns:
+    idx int32 [C, K], score float32 [C, K], valid bool [C, K].
+  """
+  query_features, key_features = features
+  query = jax.tree_util.tree_map(lambda f: f[query_idx], query_features)
+  scores = block_scores(metric, params, query, key_features, key_valid,
+                        key_block)
+  return select_neighbors(scores, query_idx, forced, num_neighbors, radius,
+                          min_score, min_neighbors, fallback_radius)
+
+
 def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
                       key_block: int, min_score: float = -np.inf,
                       min_neighbors: int = 0,
                       fallback_radius: float = -np.inf):
-  """Jitted `chunk(params, features, key_valid, query_idx [C], forced [C,F])`.
-
-  Keys are scored in blocks of `key_block` inside `lax.map`, so each block's
-  [C, key_block, hidden] activations stay in cache (about 2.5x faster on CPU
-  than one [C, N, hidden] pass). Cached per (metric, K, band, block), so
-  repeated searches reuse one compile.
-  """
-
-  def chunk(params, features, key_valid, query_idx, forced):
-    query_features, key_features = features
-    query = jax.tree_util.tree_map(lambda f: f[query_idx], query_features)
-    scores = block_scores(metric, params, query, key_features, key_valid,
-                          key_block)
-    return select_neighbors(scores, query_idx, forced, num_neighbors, radius,
-                            min_score, min_neighbors, fallback_radius)
-
-  return jax.jit(chunk)
+  """`chunk(params, features, key_valid, query_idx [C], forced [C, F])`:
+  `search_chunk` with its static arguments bound (no compile of its own)."""
+  return functools.partial(
+      search_chunk, metric, num_neighbors=num_neighbors, radius=radius,
+      key_block=key_block, min_score=min_score, min_neighbors=min_neighbors,
+      fallback_radius=fallback_radius)
 
 
 def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
                      forced: np.ndarray, *, num_neighbors: int, radius: float,
                      min_score: float = -np.inf, min_neighbors: int = 0,
-                     fallback_radius: float = -np.inf, chunk_size: int = 128, key_block: int = 256,
+                     fallback_radius: float = -np.inf, chunk_size: int = 128,
+                     key_block: int = 256,
                      progress: bool = False) -> dict[str, np.ndarray]:
   """All-pairs neighbour search over the dataset.
 
@@ -230,16 +254,18 @@ def trajectory_neighbors(prev_index: np.ndarray,
   return np.stack([prev_index, next_index], axis=1).astype(np.int32)
 
 
-@functools.lru_cache(maxsize=None)
-def _pixel_knn_chunk(num_candidates: int):
-  def chunk(query, keys, key_sq, query_idx):
-    # ||q - k||^2 = |q|^2 + |k|^2 - 2 q.k : one matrix product per chunk
-    d = (jnp.sum(query**2, 1)[:, None] + key_sq[None]
-         - 2.0 * query @ keys.T)
-    d = d.at[jnp.arange(query.shape[0]), query_idx].set(jnp.inf)
-    neg, idx = jax.lax.top_k(-d, num_candidates)
-    return idx.astype(jnp.int32), -neg
-  return jax.jit(chunk)
+@functools.partial(jax.jit, static_argnames=("num_candidates",))
+def _pixel_knn_chunk(query: jax.Array, keys: jax.Array, key_sq: jax.Array,
+                     query_idx: jax.Array, *, num_candidates: int
+                     ) -> tuple[jax.Array, jax.Array]:
+  """Nearest keys [N, D] to C queries [C, D] in L2, self excluded:
+  idx int32 [C, M], squared distance [C, M]."""
+  # ||q - k||^2 = |q|^2 + |k|^2 - 2 q.k : one matrix product per chunk
+  d = (jnp.sum(query**2, 1)[:, None] + key_sq[None]
+       - 2.0 * query @ keys.T)
+  d = d.at[jnp.arange(query.shape[0]), query_idx].set(jnp.inf)
+  neg, idx = jax.lax.top_k(-d, num_candidates)
+  return idx.astype(jnp.int32), -neg
 
 
 def pool_images(obs: np.ndarray, pool: int) -> np.ndarray:
@@ -267,13 +293,13 @@ def pixel_candidates(obs: np.ndarray, num_candidates: int,
     obs = pool_images(obs, pool)
   flat = jnp.asarray(obs.reshape(len(obs), -1), jnp.float32) / 255.0
   key_sq = jnp.sum(flat**2, 1)
-  fn = _pixel_knn_chunk(num_candidates)
   n = len(obs)
   out = np.empty((n, num_candidates), np.int32)
   for lo in range(0, n, chunk_size):
     rows = np.arange(lo, min(lo + chunk_size, n))
     q = np.pad(rows, (0, chunk_size - len(rows)))
-    idx, _ = fn(flat[q], flat, key_sq, jnp.asarray(q))
+    idx, _ = _pixel_knn_chunk(flat[q], flat, key_sq, jnp.asarray(q),
+                              num_candidates=num_candidates)
     out[rows] = np.asarray(idx)[:len(rows)]
   return out
 
@@ -308,128 +334,41 @@ def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
            num_neighbors: int, radius: float) -> dict[str, np.ndarray]:
   """Neighbours from scored candidates, in `search_neighbors`' layout.
 
-  Each row keeps its forced (trajectory) neighbours first, in their order,
-  then its candidates with score <= radius by ascending score (a stable
-  sort, so ties keep their candidate order), skipping forced ones and
-  repeats, up to K in all (a row with more than K forced neighbours keeps
-  its first K). A kept node's score is its candidate score (as in
-  `select_neighbors`; for a node listed twice, that of its last listing),
-  or `radius` for a forced node that is not among the candidates. Numpy
-  over all rows at once; no loop over nodes.
-
-  Args:
-    cand: int [N, M] candidate nodes of each row.
-    scores: float [N, M] their scores, smaller = closer.
-    forced: int [N, F] nodes each row must keep, -1 for none.
-    num_neighbors: K.
-    radius: candidates above it (or NaN) are dropped.
-
-  Returns:
-    dict of idx int32 [N, K], score float32 [N, K], valid bool [N, K];
-    invalid slots point at the row's own node with an infinite score.
+  Keeps up to K candidates with score <= radius (lowest first), plus the
+  forced (trajectory) neighbours, which are always kept with their own
+  score (as in `select_neighbors`), or `radius` where they were not among
+  the candidates.
   """
-  cand = np.asarray(cand)
-  forced = np.asarray(forced)
-  raw = np.asarray(scores, np.float32)
   n, m = cand.shape
   k = num_neighbors
-  # Forced neighbours: the valid ones, moved to the front in their order.
-  front = np.argsort(forced < 0, axis=1, kind="stable")
-  forced = np.take_along_axis(forced, front, 1)
-  num_forced = np.minimum(np.sum(forced >= 0, axis=1), k)[:, None]  # [N, 1]
-  # Candidates by ascending score within the radius; the rest are out.
-  within = np.where(raw <= radius, raw, np.inf)
-  order = np.argsort(within, axis=1, kind="stable")
-  cand_idx = np.take_along_axis(cand, order, 1)
-  ok = np.isfinite(np.take_along_axis(within, order, 1))
-  for col in forced.T:  # F columns (a few): no loop over nodes
-    ok &= ~((cand_idx == col[:, None]) & (col[:, None] >= 0))
-  last_raw = raw
-  if np.any(np.diff(np.sort(cand, axis=1), axis=1) == 0):  # listed twice
-    ok &= ~_repeats(cand_idx)
-    last_raw = _last_listing(cand, raw)
-  rank = np.cumsum(ok, axis=1) - 1  # among the kept candidates
-  cand_slot = np.where(ok & (rank < k - num_forced), num_forced + rank, k)
-  forced_slot = np.arange(forced.shape[1])[None]
-  forced_slot = np.where(forced_slot < num_forced, forced_slot, k)
-
-  # Slot k collects everything dropped and is cut off at the end.
-  slots = np.concatenate([forced_slot, cand_slot], 1)
-  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k + 1, 1)
-  out_score = np.full((n, k + 1), np.inf, np.float32)
-  out_valid = np.zeros((n, k + 1), bool)
-  np.put_along_axis(out_idx, slots, np.concatenate([forced, cand_idx], 1), 1)
-  np.put_along_axis(out_score, slots, np.concatenate(
-      [_forced_scores(cand, last_raw, forced, radius),
-       np.take_along_axis(last_raw, order, 1)], 1), 1)
-  np.put_along_axis(out_valid, slots, True, 1)
-  return dict(idx=np.ascontiguousarray(out_idx[:, :k]),
-              score=np.ascontiguousarray(out_score[:, :k]),
-              valid=np.ascontiguousarray(out_valid[:, :k]))
-
-
-def _repeats(values: np.ndarray) -> np.ndarray:
-  """bool [N, M]: True where a row's value appeared earlier in the row."""
-  by_value = np.argsort(values, axis=1, kind="stable")
-  sorted_values = np.take_along_axis(values, by_value, 1)
-  later = np.zeros(values.shape, bool)
-  later[:, 1:] = sorted_values[:, 1:] == sorted_values[:, :-1]
-  out = np.empty(values.shape, bool)
-  np.put_along_axis(out, by_value, later, 1)
-  return out
-
-
-def _last_listing(cand: np.ndarray, raw: np.ndarray) -> np.ndarray:
-  """float32 [N, M]: each listing's score `raw` replaced by that of the
-  last listing of the same node in its row of `cand` [N, M]."""
-  m = raw.shape[1]
-  by_value = np.argsort(cand, axis=1, kind="stable")
-  value = np.take_along_axis(cand, by_value, 1)
-  is_last = np.ones(value.shape, bool)
-  is_last[:, :-1] = value[:, :-1] != value[:, 1:]
-  run_end = np.where(is_last, np.arange(m)[None], m)
-  run_end = np.minimum.accumulate(run_end[:, ::-1], axis=1)[:, ::-1]
-  sorted_raw = np.take_along_axis(raw, by_value, 1)
-  out = np.empty_like(raw)
-  np.put_along_axis(out, by_value, np.take_along_axis(sorted_raw, run_end, 1),
-                    1)
-  return out
-
-
-def _forced_scores(cand: np.ndarray, raw: np.ndarray, forced: np.ndarray,
-                   radius: float) -> np.ndarray:
-  """float32 [N, F]: the score of each forced node at its last listing
-  among the row's candidates, or `radius` where it is not listed."""
-  m = cand.shape[1]
-  out = np.full(forced.shape, radius, np.float32)
-  for f, col in enumerate(forced.T):  # F columns (a few)
-    listed = cand == col[:, None]  # [N, M]
-    last = m - 1 - np.argmax(listed[:, ::-1], axis=1)
-    found = np.take_along_axis(raw, last[:, None], 1)[:, 0]
-    out[:, f] = np.where(listed.any(1), found, out[:, f])
-  return out
+  raw_scores = np.asarray(scores, np.float32)
+  scores = np.where(raw_scores <= radius, raw_scores, np.inf)
+  order = np.argsort(scores, axis=1, kind="stable")
+  idx = np.take_along_axis(cand, order, 1)
+  score = np.take_along_axis(scores, order, 1)
+  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k, 1)
+  out_score = np.full((n, k), np.inf, np.float32)
+  out_valid = np.zeros((n, k), bool)
+  for i in range(n):
+    keep = [j for j in forced[i] if j >= 0]
+    for j, s in zip(idx[i], score[i]):
+      if len(keep) >= k or not np.isfinite(s):
+        break
+      if j not in keep:
+        keep.append(int(j))
+    row_scores = dict(zip(cand[i].tolist(), raw_scores[i].tolist()))
+    out_idx[i, :len(keep)] = keep
+    out_score[i, :len(keep)] = [row_scores.get(j, radius) for j in keep]
+    out_valid[i, :len(keep)] = True
+  return dict(idx=out_idx, score=out_score, valid=out_valid)
 
 
 def edge_recall(found_idx: np.ndarray, found_valid: np.ndarray,
                 exact_idx: np.ndarray, exact_valid: np.ndarray) -> float:
-  """Fraction of the exact search's edges (rows given) that `found` has.
-
-  Row r of `found` is compared with row r of `exact` (as many rows as the
-  shorter has); an edge listed twice in a row counts once.
-
-  Args:
-    found_idx, found_valid: [R, K] neighbours found and their mask.
-    exact_idx, exact_valid: [R, K'] the exact search's.
-  """
-  rows = min(len(found_idx), len(exact_idx))
-  edges = []  # (row, node) int64 pairs of the valid slots
-  for idx, valid in ((found_idx, found_valid), (exact_idx, exact_valid)):
-    idx, valid = np.asarray(idx)[:rows], np.asarray(valid, bool)[:rows]
-    row = np.broadcast_to(np.arange(rows)[:, None], idx.shape)
-    edges.append((row[valid].astype(np.int64), idx[valid].astype(np.int64)))
-  nodes = np.concatenate([node for _, node in edges])
-  lo = nodes.min(initial=0)
-  span = nodes.max(initial=0) - lo + 1
-  found, exact = (np.unique(row * span + node - lo) for row, node in edges)
-  hit = np.intersect1d(exact, found, assume_unique=True).size
-  return hit / max(exact.size, 1)
+  """Fraction of the exact search's edges (rows given) that `found` has."""
+  hit = total = 0
+  for fi, fv, ei, ev in zip(found_idx, found_valid, exact_idx, exact_valid):
+    exact = set(ei[ev].tolist())
+    total += len(exact)
+    hit += len(exact & set(fi[fv].tolist()))
+  return hit / max(total, 1)

@@ -15,6 +15,7 @@ hindsight goal relabelling.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -72,23 +73,28 @@ def bellman_residual(x_emb: jax.Array, goal_emb: jax.Array,
       jnp.isfinite(target), target, 0.0), 0.0)
 
 
-def greedy_step(node: jax.Array, goal_emb: jax.Array, node_emb: jax.Array,
-                graph: Graph) -> jax.Array:
-  """The neighbour of `node` whose embedding is closest to the goal's.
+def greedy_step(cand: jax.Array, mask: jax.Array,
+                cand_cost: jax.Array) -> jax.Array:
+  """One step of the greedy planner: the valid candidate of lowest goal cost.
+
+  The one definition of the step, vmapped by its callers: training rollouts
+  (`rollout_pairs`, cost ||Phi(n) - Phi(g)||), `planning.greedy_walks` (any
+  goal cost) and `eval.planning_cost.single_walk`. Ties go to the first
+  slot of the minimum (`argmin`).
 
   Args:
-    node: [] int32 current node.
-    goal_emb: [d] embedding of the goal.
-    node_emb: [N, d] embeddings of all nodes.
-    graph: the learned graph.
+    cand: int32 [K] the current node's neighbour slots (`graph.idx[node]`).
+    mask: bool [K] which slots are real edges (`graph.mask[node]`).
+    cand_cost: float [K] goal cost of each candidate.
 
   Returns:
-    [] int32 next node (the node itself if it has no edge).
+    [] int32 next node; `cand[0]` if no slot is valid (the node itself, as
+    graphs pad empty slots with it).
   """
-  cand = graph.idx[node]
-  dist = jnp.where(graph.mask[node],
-                   safe_norm(node_emb[cand] - goal_emb[None]), jnp.inf)
-  return cand[jnp.argmin(dist)]
+  if cand.ndim != 1 or mask.ndim != 1 or cand_cost.ndim != 1:
+    raise ValueError(f"greedy_step expects ranks [K], [K], [K], got "
+                     f"{cand.shape}, {mask.shape}, {cand_cost.shape}")
+  return cand[jnp.argmin(jnp.where(mask, cand_cost, jnp.inf))]
 
 
 @struct.dataclass
@@ -135,11 +141,15 @@ def rollout_pairs(key: jax.Array, node_emb: jax.Array, graph: Graph,
   k_start, k_goal, k_walk, k_her, k_off = jax.random.split(key, 5)
   starts = jax.random.randint(k_start, (num_agents,), 0, n)
   goals = jax.random.randint(k_goal, (num_agents,), 0, n)
-  step_fn = jax.vmap(greedy_step, in_axes=(0, 0, None, None))
+
+  def greedy_toward(node, goal_emb):  # one agent: [], [d] -> []
+    cand = graph.idx[node]
+    return greedy_step(cand, graph.mask[node],
+                       safe_norm(node_emb[cand] - goal_emb[None]))
 
   def walk(nodes, step_key):
     k_eps, k_pick = jax.random.split(step_key)
-    greedy = step_fn(nodes, node_emb[goals], node_emb, graph)
+    greedy = jax.vmap(greedy_toward)(nodes, node_emb[goals])
     # a uniformly random valid edge: random scores, invalid slots at +inf
     noise = jax.random.uniform(k_pick, graph.mask[nodes].shape)
     slot = jnp.argmin(jnp.where(graph.mask[nodes], noise, jnp.inf), axis=1)
@@ -230,6 +240,10 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
   return jax.jit(chunk, donate_argnums=0)
 
 
+@functools.partial(jax.jit, static_argnames=("net",))
 def embed_nodes(net: Network, params: Any, obs: jax.Array) -> jax.Array:
-  """Jitted Phi of every node, for evaluation: float32 [N, d]."""
-  return jax.jit(lambda p, o: embed_all(net, p, o))(params, obs)
+  """Jitted Phi of every node, for evaluation: float32 [N, d].
+
+  One compile per (net, obs shape); `net` is static (hashed by identity).
+  """
+  return embed_all(net, params, obs)

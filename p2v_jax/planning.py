@@ -1,10 +1,10 @@
 """Planners on the learned graph and the `clean-v1` evaluation (DESIGN §4).
 
 The greedy planner walks the graph: each step it moves to the neighbour
-with the lowest goal cost (for Plan2Vec, ||Phi(n) - Phi(g)||). Walks run for
-all test pairs at once inside one `lax.scan` over the horizon. Ground truth
-(`pos`) is read here only to score episodes, as an environment's success
-signal would.
+with the lowest goal cost (for Plan2Vec, ||Phi(n) - Phi(g)||), the one step
+`plan2vec.greedy_step` vmapped over walks. Walks run for all test pairs at
+once inside one `lax.scan` over the horizon. Ground truth (`pos`) is read
+here only to score episodes, as an environment's success signal would.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from p2v_jax import graph as graph_lib
 from p2v_jax.graph import Graph
-from p2v_jax.plan2vec import safe_norm
+from p2v_jax.plan2vec import greedy_step, safe_norm
 
 # goal_cost(candidates int32 [P, K], goals int32 [P], aux) -> float32 [P, K]
 GoalCost = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
@@ -42,9 +42,9 @@ def greedy_walks(graph: Graph, aux: jax.Array, starts: jax.Array,
 
   def step(nodes, _):
     cand = graph.idx[nodes]
-    cost = jnp.where(graph.mask[nodes], goal_cost(cand, goals, aux), jnp.inf)
-    nxt = jnp.take_along_axis(cand, jnp.argmin(cost, axis=1)[:, None], 1)
-    return nxt[:, 0], nodes
+    nxt = jax.vmap(greedy_step)(cand, graph.mask[nodes],
+                                goal_cost(cand, goals, aux))
+    return nxt, nodes
 
   last, visited = jax.lax.scan(step, starts, None, length=horizon)
   return jnp.concatenate([visited, last[None]]).T

@@ -1,5 +1,6 @@
 """Counted Dijkstra / A* and the metrics beyond success, on hand-made cases."""
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.sparse.csgraph
@@ -151,6 +152,34 @@ def test_greedy_descent_follows_the_heuristic():
   trap = np.array([3, 9, 9, 0, 9, 1, 0.5, 0.2], float)  # lures into 5-6-7
   res = graph_search.greedy_descent(csr, 0, 3, trap, horizon=5)
   assert res.cost == np.inf and 3 not in res.path
+  # Callables: h asked only of out-neighbours, arrival only of visited nodes.
+  asked, visited = [], []
+  res = graph_search.greedy_descent(
+      csr, 0, lambda node: visited.append(node) or node == 3,
+      lambda nodes: asked.append(nodes.tolist()) or h[nodes], horizon=10)
+  assert res.path == [0, 1, 2, 3] and res.expanded == 3
+  assert asked == [[1, 5], [0, 2], [1, 3]] and set(visited) == {0, 1, 2, 3}
+
+
+def test_planning_cost_walks_agree():
+  """host_walk (numpy, via greedy_descent) and single_walk (jitted) stop at
+  the same node after the same number of steps."""
+  n = 30
+  rng = np.random.default_rng(0)
+  pos = rng.uniform(0.0, 1.0, (n, 2)).astype(np.float32)
+  dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+  np.fill_diagonal(dist, np.inf)
+  edges = {(int(a), int(b)) for a in range(n)
+           for b in np.argsort(dist[a])[:3]}
+  graph = graph_from_edges(n, sorted(edges), k=12)
+  csr = graph_search.Csr.from_graph(graph)
+  emb = (pos + rng.normal(scale=0.05, size=pos.shape)).astype(np.float32)
+  for start, goal in rng.integers(0, n, (20, 2)):
+    host = planning_cost.host_walk(csr, emb, pos, start, goal, 0.1, 15)
+    node, steps = planning_cost.single_walk(
+        graph, jnp.asarray(emb), jnp.asarray(pos), jnp.int32(start),
+        jnp.int32(goal), 0.1, 15)
+    assert host == (int(node), int(steps))
 
 
 def test_spl_by_hand():

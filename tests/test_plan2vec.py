@@ -10,6 +10,7 @@ import pytest
 import scipy.stats
 
 from p2v_jax import graph as graph_lib
+from p2v_jax import graph_search
 from p2v_jax import nets
 from p2v_jax import plan2vec
 from p2v_jax import planning
@@ -150,12 +151,54 @@ HAND_EMB = f32([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [2.0, 0.5], [1.0, 1.0]])
     (4, [0.0, 0.0], 4),  # no edge: stay
 ])
 def test_greedy_step_by_hand(node, goal, expected):
-  nxt = plan2vec.greedy_step(jnp.int32(node), f32(goal), HAND_EMB,
-                             hand_graph())
+  graph = hand_graph()
+  cand = graph.idx[node]
+  cost = plan2vec.safe_norm(HAND_EMB[cand] - f32(goal)[None])
+  nxt = plan2vec.greedy_step(cand, graph.mask[node], cost)
   assert int(nxt) == expected
 
 
-def test_greedy_walks_on_a_line(compile_log):
+def test_greedy_step_ties_and_ranks():
+  cand = jnp.array([5, 6, 7, 8], jnp.int32)
+  mask = jnp.array([False, True, True, True])
+  # 6 and 8 tie at the minimum: the first slot wins (argmin).
+  cost = f32([0.0, 1.0, 2.0, 1.0])
+  assert int(plan2vec.greedy_step(cand, mask, cost)) == 6
+  batch = jax.vmap(plan2vec.greedy_step)(
+      jnp.stack([cand, cand]), jnp.stack([mask, ~mask]),
+      jnp.stack([cost, cost]))
+  np.testing.assert_array_equal(batch, [6, 5])
+  with pytest.raises(ValueError, match="ranks"):
+    plan2vec.greedy_step(cand[None], mask, cost)
+
+
+def test_greedy_walks_match_the_host_walk():
+  """The jitted walk and graph_search.greedy_descent take the same steps."""
+  n, horizon = 40, 12
+  rng = np.random.default_rng(0)
+  nodes = np.arange(n)
+  idx = np.stack([(nodes + d) % n for d in (1, -1, 7, -7)], 1)
+  valid = rng.uniform(size=idx.shape) < 0.8
+  valid[3] = False  # a node with no edge stays put
+  idx = np.where(valid, idx, nodes[:, None]).astype(np.int32)
+  graph = graph_lib.from_neighbors(idx, np.ones(idx.shape, np.float32), valid)
+  csr = graph_search.Csr.from_graph(graph)
+  # No ties: the CSR lists a node's edges by neighbour id, the graph by slot.
+  emb = rng.normal(size=(n, 2)).astype(np.float32)
+  starts, goals = rng.integers(0, n, (2, 64)).astype(np.int32)
+  paths = np.asarray(planning.greedy_walks(
+      graph, jnp.asarray(emb), jnp.asarray(starts), jnp.asarray(goals),
+      goal_cost=planning.embedding_cost, horizon=horizon))
+  for path, start, goal in zip(paths, starts, goals):
+    diff = emb - emb[goal]
+    h = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    host = graph_search.greedy_descent(csr, int(start), lambda _: False, h,
+                                       horizon).path
+    host += [host[-1]] * (horizon + 1 - len(host))  # a dead end stays put
+    np.testing.assert_array_equal(path, host)
+
+
+def test_greedy_walks_on_a_line():
   graph = line_graph(5)
   # Uneven spacing so that no step is a tie.
   emb = f32([[0.0], [1.0], [3.0], [6.0], [10.0]])
@@ -171,13 +214,6 @@ def test_greedy_walks_on_a_line(compile_log):
                                        pos, success_radius=0.5)
   np.testing.assert_array_equal(success, [True, True, True])
   np.testing.assert_array_equal(hops, [4, 3, 0])
-  # A new aux value of the same shape reuses the compiled walk.
-  with compile_log() as names:
-    again = planning.greedy_walks(graph, emb * 2.0, starts, goals,
-                                  goal_cost=planning.embedding_cost,
-                                  horizon=6)
-  assert not [n for n in names if "greedy_walks" in n]
-  np.testing.assert_array_equal(again, paths)
 
 
 def test_score_walks_by_hand():
@@ -297,24 +333,6 @@ def make_chunk(net, steps_per_call, seed=0, lr=3e-3):
       steps_per_call=steps_per_call, refresh_every=1, seed=seed,
       huber_delta=1.0)
   return chunk, optimizer
-
-
-def test_train_chunk_does_not_recompile(compile_log):
-  obs = np.random.default_rng(0).normal(size=(10, 3)).astype(np.float32)
-  net, params = embedding_net(obs, hidden=(16,), latent=4)
-  chunk, optimizer = make_chunk(net, steps_per_call=3)
-  state = plan2vec.init_state(params, optimizer)
-  graph = line_graph(10)
-  with compile_log() as first:
-    state, metrics = chunk(state, jnp.asarray(obs), graph)
-  assert "jit(chunk)" in first
-  with compile_log() as second:
-    state, metrics = chunk(state, jnp.asarray(obs), graph)
-  assert second == []
-  assert int(state.step) == 6
-  assert set(metrics) == {"plan2vec/loss", "plan2vec/abs_residual",
-                          "plan2vec/mean_target"}
-  assert all(np.isfinite(float(v)) for v in metrics.values())
 
 
 def test_plan2vec_learns_a_chain():

@@ -7,9 +7,10 @@ would be 10^10 scores), and every node is embedded with the run's Phi. Then,
 per query, three planners:
 
 - `plan2vec_greedy`: 1-step greedy on ||Phi(n) - Phi(g)||; its time is one
-  walk per query that stops on arrival, in numpy (`host_walk`); the same
-  walk jitted (`single_walk`) and a batched full-horizon walk
-  (`planning.greedy_walks`) are reported beside it;
+  walk per query that stops on arrival, in numpy (`host_walk`, the counted
+  `graph_search.greedy_descent` computing h per step); the same walk jitted
+  (`single_walk`) and a batched full-horizon walk (`planning.greedy_walks`)
+  are reported beside it;
 - `astar_phi`: A* with h(n) = alpha * ||Phi(n) - Phi(g)|| (graph_search.astar),
   alpha calibrated on separate queries (`calibrate_scale`): the largest
   scale whose paths cost at most (1 + tolerance) x Dijkstra's. Phi was
@@ -71,10 +72,10 @@ def single_walk(graph: graph_lib.Graph, node_emb: jax.Array, pos: jax.Array,
   def body(carry):
     node, steps = carry
     cand = graph.idx[node]
-    cost = jnp.where(graph.mask[node],
-                     jnp.linalg.norm(node_emb[cand] - node_emb[goal], axis=-1),
-                     jnp.inf)
-    return cand[jnp.argmin(cost)], steps + 1
+    nxt = p2v_lib.greedy_step(
+        cand, graph.mask[node],
+        jnp.linalg.norm(node_emb[cand] - node_emb[goal][None], axis=-1))
+    return nxt, steps + 1
 
   return jax.lax.while_loop(cond, body, (start, jnp.int32(0)))
 
@@ -168,27 +169,27 @@ def host_walk(csr: graph_search.Csr, emb: np.ndarray, pos: np.ndarray,
               max_steps: int) -> tuple[int, int]:
   """One greedy walk on the host that stops on arrival: (last node, steps).
 
-  The same planner as `single_walk`, in numpy: each step computes
-  ||Phi(n) - Phi(g)|| for the current node's out-neighbours only. For one
-  query at a time on a CPU this beats a jitted while_loop, whose dispatch
-  and per-iteration overhead outweigh a 64-row distance. (The counted
-  `graph_search.greedy_descent` takes h for every node, which a timed
-  planner should not get for free.)
+  The same planner as `single_walk`, in numpy: `graph_search.greedy_descent`
+  given callables, so each step computes ||Phi(n) - Phi(g)||^2 for the
+  current node's out-neighbours only and arrival (true distance < radius,
+  the environment's done signal) is asked only of visited nodes; a timed
+  planner should not get h of every node, or the goal region, for free. For
+  one query at a time on a CPU this beats a jitted while_loop, whose
+  dispatch and per-iteration overhead outweigh a 64-row distance.
   """
-  node, steps = int(start), 0
   goal_emb, goal_pos, r2 = emb[goal], pos[goal], radius * radius
-  indptr, indices = csr.indptr, csr.indices
-  while steps < max_steps:
+
+  def arrived(node: int) -> bool:
     gap = pos[node] - goal_pos
-    if gap @ gap < r2:
-      break
-    cand = indices[indptr[node]:indptr[node + 1]]
-    if not len(cand):
-      break
+    return gap @ gap < r2
+
+  def squared_distance_to_goal(cand: np.ndarray) -> np.ndarray:
     diff = emb[cand] - goal_emb
-    node = int(cand[np.argmin(np.einsum("ij,ij->i", diff, diff))])
-    steps += 1
-  return node, steps
+    return np.einsum("ij,ij->i", diff, diff)
+
+  walk = graph_search.greedy_descent(csr, int(start), arrived,
+                                     squared_distance_to_goal, max_steps)
+  return walk.path[-1], walk.hops
 
 
 def _per_query(fn, pairs) -> float:
