@@ -334,41 +334,128 @@ def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
            num_neighbors: int, radius: float) -> dict[str, np.ndarray]:
   """Neighbours from scored candidates, in `search_neighbors`' layout.
 
-  Keeps up to K candidates with score <= radius (lowest first), plus the
-  forced (trajectory) neighbours, which are always kept with their own
-  score (as in `select_neighbors`), or `radius` where they were not among
-  the candidates.
+  Each row keeps its forced (trajectory) neighbours first, in their order,
+  then its candidates with score <= radius by ascending score (a stable
+  sort, so ties keep their candidate order), skipping forced ones and
+  repeats, up to K in all (a row with more than K forced neighbours keeps
+  its first K). A kept node's score is its candidate score (as in
+  `select_neighbors`; for a node listed twice, that of its last listing),
+  or `radius` for a forced node that is not among the candidates. Numpy
+  over all rows at once; no loop over nodes.
+
+  Args:
+    cand: int [N, M] candidate nodes of each row.
+    scores: float [N, M] their scores, smaller = closer.
+    forced: int [N, F] nodes each row must keep, -1 for none.
+    num_neighbors: K.
+    radius: candidates above it (or NaN) are dropped.
+
+  Returns:
+    dict of idx int32 [N, K], score float32 [N, K], valid bool [N, K];
+    invalid slots point at the row's own node with an infinite score.
   """
+  cand = np.asarray(cand)
+  forced = np.asarray(forced)
+  raw = np.asarray(scores, np.float32)
   n, m = cand.shape
   k = num_neighbors
-  raw_scores = np.asarray(scores, np.float32)
-  scores = np.where(raw_scores <= radius, raw_scores, np.inf)
-  order = np.argsort(scores, axis=1, kind="stable")
-  idx = np.take_along_axis(cand, order, 1)
-  score = np.take_along_axis(scores, order, 1)
-  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k, 1)
-  out_score = np.full((n, k), np.inf, np.float32)
-  out_valid = np.zeros((n, k), bool)
-  for i in range(n):
-    keep = [j for j in forced[i] if j >= 0]
-    for j, s in zip(idx[i], score[i]):
-      if len(keep) >= k or not np.isfinite(s):
-        break
-      if j not in keep:
-        keep.append(int(j))
-    row_scores = dict(zip(cand[i].tolist(), raw_scores[i].tolist()))
-    out_idx[i, :len(keep)] = keep
-    out_score[i, :len(keep)] = [row_scores.get(j, radius) for j in keep]
-    out_valid[i, :len(keep)] = True
-  return dict(idx=out_idx, score=out_score, valid=out_valid)
+  # Forced neighbours: the valid ones, moved to the front in their order.
+  front = np.argsort(forced < 0, axis=1, kind="stable")
+  forced = np.take_along_axis(forced, front, 1)
+  num_forced = np.minimum(np.sum(forced >= 0, axis=1), k)[:, None]  # [N, 1]
+  # Candidates by ascending score within the radius; the rest are out.
+  within = np.where(raw <= radius, raw, np.inf)
+  order = np.argsort(within, axis=1, kind="stable")
+  cand_idx = np.take_along_axis(cand, order, 1)
+  ok = np.isfinite(np.take_along_axis(within, order, 1))
+  for col in forced.T:  # F columns (a few): no loop over nodes
+    ok &= ~((cand_idx == col[:, None]) & (col[:, None] >= 0))
+  last_raw = raw
+  if np.any(np.diff(np.sort(cand, axis=1), axis=1) == 0):  # listed twice
+    ok &= ~_repeats(cand_idx)
+    last_raw = _last_listing(cand, raw)
+  rank = np.cumsum(ok, axis=1) - 1  # among the kept candidates
+  cand_slot = np.where(ok & (rank < k - num_forced), num_forced + rank, k)
+  forced_slot = np.arange(forced.shape[1])[None]
+  forced_slot = np.where(forced_slot < num_forced, forced_slot, k)
+
+  # Slot k collects everything dropped and is cut off at the end.
+  slots = np.concatenate([forced_slot, cand_slot], 1)
+  out_idx = np.repeat(np.arange(n, dtype=np.int32)[:, None], k + 1, 1)
+  out_score = np.full((n, k + 1), np.inf, np.float32)
+  out_valid = np.zeros((n, k + 1), bool)
+  np.put_along_axis(out_idx, slots, np.concatenate([forced, cand_idx], 1), 1)
+  np.put_along_axis(out_score, slots, np.concatenate(
+      [_forced_scores(cand, last_raw, forced, radius),
+       np.take_along_axis(last_raw, order, 1)], 1), 1)
+  np.put_along_axis(out_valid, slots, True, 1)
+  return dict(idx=np.ascontiguousarray(out_idx[:, :k]),
+              score=np.ascontiguousarray(out_score[:, :k]),
+              valid=np.ascontiguousarray(out_valid[:, :k]))
+
+
+def _repeats(values: np.ndarray) -> np.ndarray:
+  """bool [N, M]: True where a row's value appeared earlier in the row."""
+  by_value = np.argsort(values, axis=1, kind="stable")
+  sorted_values = np.take_along_axis(values, by_value, 1)
+  later = np.zeros(values.shape, bool)
+  later[:, 1:] = sorted_values[:, 1:] == sorted_values[:, :-1]
+  out = np.empty(values.shape, bool)
+  np.put_along_axis(out, by_value, later, 1)
+  return out
+
+
+def _last_listing(cand: np.ndarray, raw: np.ndarray) -> np.ndarray:
+  """float32 [N, M]: each listing's score `raw` replaced by that of the
+  last listing of the same node in its row of `cand` [N, M]."""
+  m = raw.shape[1]
+  by_value = np.argsort(cand, axis=1, kind="stable")
+  value = np.take_along_axis(cand, by_value, 1)
+  is_last = np.ones(value.shape, bool)
+  is_last[:, :-1] = value[:, :-1] != value[:, 1:]
+  run_end = np.where(is_last, np.arange(m)[None], m)
+  run_end = np.minimum.accumulate(run_end[:, ::-1], axis=1)[:, ::-1]
+  sorted_raw = np.take_along_axis(raw, by_value, 1)
+  out = np.empty_like(raw)
+  np.put_along_axis(out, by_value, np.take_along_axis(sorted_raw, run_end, 1),
+                    1)
+  return out
+
+
+def _forced_scores(cand: np.ndarray, raw: np.ndarray, forced: np.ndarray,
+                   radius: float) -> np.ndarray:
+  """float32 [N, F]: the score of each forced node at its last listing
+  among the row's candidates, or `radius` where it is not listed."""
+  m = cand.shape[1]
+  out = np.full(forced.shape, radius, np.float32)
+  for f, col in enumerate(forced.T):  # F columns (a few)
+    listed = cand == col[:, None]  # [N, M]
+    last = m - 1 - np.argmax(listed[:, ::-1], axis=1)
+    found = np.take_along_axis(raw, last[:, None], 1)[:, 0]
+    out[:, f] = np.where(listed.any(1), found, out[:, f])
+  return out
 
 
 def edge_recall(found_idx: np.ndarray, found_valid: np.ndarray,
                 exact_idx: np.ndarray, exact_valid: np.ndarray) -> float:
-  """Fraction of the exact search's edges (rows given) that `found` has."""
-  hit = total = 0
-  for fi, fv, ei, ev in zip(found_idx, found_valid, exact_idx, exact_valid):
-    exact = set(ei[ev].tolist())
-    total += len(exact)
-    hit += len(exact & set(fi[fv].tolist()))
-  return hit / max(total, 1)
+  """Fraction of the exact search's edges (rows given) that `found` has.
+
+  Row r of `found` is compared with row r of `exact` (as many rows as the
+  shorter has); an edge listed twice in a row counts once.
+
+  Args:
+    found_idx, found_valid: [R, K] neighbours found and their mask.
+    exact_idx, exact_valid: [R, K'] the exact search's.
+  """
+  rows = min(len(found_idx), len(exact_idx))
+  edges = []  # (row, node) int64 pairs of the valid slots
+  for idx, valid in ((found_idx, found_valid), (exact_idx, exact_valid)):
+    idx, valid = np.asarray(idx)[:rows], np.asarray(valid, bool)[:rows]
+    row = np.broadcast_to(np.arange(rows)[:, None], idx.shape)
+    edges.append((row[valid].astype(np.int64), idx[valid].astype(np.int64)))
+  nodes = np.concatenate([node for _, node in edges])
+  lo = nodes.min(initial=0)
+  span = nodes.max(initial=0) - lo + 1
+  found, exact = (np.unique(row * span + node - lo) for row, node in edges)
+  hit = np.intersect1d(exact, found, assume_unique=True).size
+  return hit / max(exact.size, 1)
