@@ -17,6 +17,7 @@ import numpy as np
 import optax
 from flax import nnx, struct
 
+from p2v_jax import training
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.nets import Network
 
@@ -150,17 +151,10 @@ def sample_pairs(key: jax.Array, data: PairData,
   return first, second, label
 
 
-@struct.dataclass
-class LocalMetricState:
-  params: nnx.State
-  opt_state: optax.OptState
-  step: jax.Array  # int32 []
-
-
-def init_state(params: nnx.State,
-               optimizer: optax.GradientTransformation) -> LocalMetricState:
-  return LocalMetricState(params=params, opt_state=optimizer.init(params),
-                          step=jnp.zeros((), jnp.int32))
+def init_state(params: nnx.State, optimizer: optax.GradientTransformation
+               ) -> training.TrainState:
+  """The local metric's state at step 0 (no target network)."""
+  return training.init_state(params, optimizer)
 
 
 def make_train_chunk(metric: LocalMetric,
@@ -181,7 +175,7 @@ def make_train_chunk(metric: LocalMetric,
     raw = metric.raw(params, obs_a, obs_b)
     return jnp.mean(jax.vmap(metric.example_loss)(raw, label))
 
-  def one_step(state: LocalMetricState, data: PairData):
+  def one_step(state: training.TrainState, data: PairData):
     key = jax.random.fold_in(base_key, state.step)
     first, second, label = sample_pairs(key, data, batch_size)
     loss, grads = jax.value_and_grad(loss_fn)(
@@ -192,7 +186,7 @@ def make_train_chunk(metric: LocalMetric,
                           step=state.step + 1)
     return state, loss
 
-  def chunk(state: LocalMetricState, data: PairData):
+  def chunk(state: training.TrainState, data: PairData):
     state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
                                  None, length=steps_per_call, unroll=unroll)
     return state, {"local_metric/loss": jnp.mean(losses)}

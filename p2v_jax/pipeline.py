@@ -1,11 +1,13 @@
 """The whole Plan2Vec pipeline for one config: `train_and_evaluate`.
 
-data -> local metric -> neighbour search -> graph -> Plan2Vec -> evaluation.
+data -> local metric -> neighbour search -> graph -> Plan2Vec -> baselines
+(baselines/registry.py, `config.eval.baselines`) -> evaluation -> figures.
 Every stage leaves its result in the workdir (dataset.npz, orbax
-checkpoints, graph.npz, embedding.npy, results.json), so a run that is
-killed and started again with the same command resumes where it stopped and
-ends with the same numbers. Training reads only `obs`, `traj_id` and `t`;
-`pos` is given to evaluation and figures alone.
+checkpoints, graph.npz, vae_embedding.npy, embedding.npy, results.json), so
+a run that is killed and started again with the same command resumes where
+it stopped and ends with the same numbers. Training reads only `obs`,
+`traj_id` and `t`; `pos` is given to evaluation, figures and the oracle
+baseline alone.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from p2v_jax import local_metric as lm_lib
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
+from p2v_jax.baselines import registry
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
@@ -260,8 +263,12 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
                                          writer))
   if stop_after == "plan2vec":
     return partial
+  baselines = timed("baselines", lambda: registry.fit_all(
+      config.eval.baselines, config=config, dataset=ds,
+      train_dataset=train_ds, metric=metric, lm_params=lm_params,
+      workdir=workdir))
   results = timed("eval", lambda: evaluation.evaluate_run(
-      config, ds, graph, metric, lm_params, net, params, inputs, workdir))
+      config, ds, graph, net, params, inputs, workdir, baselines))
   if config.eval.heldout:
     if make_heldout is None:
       raise ValueError("eval.heldout needs a make_heldout dataset factory")
@@ -269,6 +276,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
         "eval_heldout", lambda: evaluation.evaluate_heldout(
             config, load_heldout(config, workdir, make_heldout), metric,
             lm_params, net, params, graph, ds, inputs))
+  results.update(files.provenance(config))  # commit, dirty, config, versions
   results.update(graph=graph_stats, local_metric=accuracy,
                  compile=compile_stats.summary(),
                  timings_s=dict(timings, total=round(sum(timings.values()),
@@ -276,7 +284,10 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   files.write_text(os.path.join(workdir, "results.json"),
                     json.dumps(results, indent=2, sort_keys=True))
   if config.figures:
-    evaluation.write_figures(config, ds, graph, metric, lm_params, workdir)
+    # matplotlib only when figures are asked for
+    # pylint: disable-next=import-outside-toplevel
+    from p2v_jax.plots import run_figures
+    run_figures.write_figures(config, ds, graph, metric, lm_params, workdir)
   return results
 
 

@@ -21,8 +21,9 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import optax
-from flax import nnx, struct
+from flax import nnx
 
+from p2v_jax import training
 from p2v_jax.graph import Graph
 from p2v_jax.nets import Network
 
@@ -97,19 +98,10 @@ def greedy_step(cand: jax.Array, mask: jax.Array,
   return cand[jnp.argmin(jnp.where(mask, cand_cost, jnp.inf))]
 
 
-@struct.dataclass
-class Plan2VecState:
-  params: nnx.State
-  target_params: nnx.State
-  opt_state: optax.OptState
-  step: jax.Array  # int32 []
-
-
-def init_state(params: nnx.State,
-               optimizer: optax.GradientTransformation) -> Plan2VecState:
-  return Plan2VecState(
-      params=params, target_params=jax.tree_util.tree_map(jnp.copy, params),
-      opt_state=optimizer.init(params), step=jnp.zeros((), jnp.int32))
+def init_state(params: nnx.State, optimizer: optax.GradientTransformation
+               ) -> training.TrainState:
+  """Plan2Vec's state at step 0; the target network starts as a copy."""
+  return training.init_state(params, optimizer, with_target=True)
 
 
 def embed_all(net: Network, params, obs: jax.Array,
@@ -197,7 +189,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     residual = example_residual(model(obs_x), model(obs_g), target)
     return jnp.mean(optax.huber_loss(residual, delta=huber_delta)), residual
 
-  def one_step(state: Plan2VecState, obs, graph: Graph,
+  def one_step(state: training.TrainState, obs, graph: Graph,
                target_emb: jax.Array):
     key = jax.random.fold_in(base_key, state.step)
     k_x, k_g, k_roll = jax.random.split(key, 3)
@@ -225,13 +217,13 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                                        / jnp.maximum(jnp.sum(finite), 1)}
     return state, metrics
 
-  def refresh_period(state: Plan2VecState, obs, graph: Graph):
+  def refresh_period(state: training.TrainState, obs, graph: Graph):
     target_emb = jax.lax.stop_gradient(
         embed_all(net, state.target_params, obs))
     return jax.lax.scan(lambda s, _: one_step(s, obs, graph, target_emb),
                         state, None, length=refresh_every)
 
-  def chunk(state: Plan2VecState, obs: jax.Array, graph: Graph):
+  def chunk(state: training.TrainState, obs: jax.Array, graph: Graph):
     state, metrics = jax.lax.scan(
         lambda s, _: refresh_period(s, obs, graph), state, None,
         length=steps_per_call // refresh_every)

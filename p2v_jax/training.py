@@ -1,52 +1,131 @@
-"""A resumable training loop shared by the local metric and Plan2Vec stages."""
+"""The training state and the resumable training loop of every learner.
+
+The local metric, Plan2Vec, the VAE baseline and DQN all keep a
+`TrainState` and are driven by `run_resumable`, which calls a jitted chunk
+of steps until a step budget is spent, writes each chunk's metrics (the
+MetricWriter refuses a non-finite loss: the one NaN check) and, where it is
+given a Checkpointer, checkpoints and resumes.
+"""
 
 from __future__ import annotations
 
+import os
 from typing import Any, Callable
 
 import jax
+import jax.numpy as jnp
+import optax
+from flax import nnx, struct
 
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.metric_writer import MetricWriter, Progress
 
 
-def run_resumable(*, stage: str, state: Any,
-                  chunk_fn: Callable[[Any], tuple[Any, dict[str, jax.Array]]],
-                  total_steps: int, steps_per_call: int,
-                  checkpointer: Checkpointer | None, writer: MetricWriter,
-                  checkpoint_every: int, quiet: bool = False) -> Any:
-  """Calls `chunk_fn` until `total_steps`, checkpointing and logging.
+@struct.dataclass
+class TrainState:
+  """Parameters and optimiser state of one learner.
 
-  `chunk_fn(state) -> (state, metrics)` advances `steps_per_call` steps and
-  must derive its randomness from the step counter inside `state`, so that a
-  run restored from a checkpoint replays exactly the steps it lost.
+  Attributes:
+    params: the online parameters.
+    target_params: a soft-updated copy (Plan2Vec, DQN), or None where the
+      learner has no target network (local metric, VAE).
+    opt_state: the optimiser's state for `params`.
+    step: int32 [] gradient steps taken; learners derive each step's
+      randomness from it.
+  """
+
+  params: nnx.State
+  target_params: nnx.State | None
+  opt_state: optax.OptState
+  step: jax.Array
+
+
+def init_state(params: nnx.State, optimizer: optax.GradientTransformation,
+               with_target: bool = False) -> TrainState:
+  """Step 0: fresh optimiser state; with a target network equal to
+  `params` (a copy, so donating one does not delete the other)."""
+  target = (jax.tree_util.tree_map(jnp.copy, params) if with_target
+            else None)
+  return TrainState(params=params, target_params=target,
+                    opt_state=optimizer.init(params),
+                    step=jnp.zeros((), jnp.int32))
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+  """Whether a multiple of `every` lies in (before, after]."""
+  return every > 0 and after // every > before // every
+
+
+def _restore(checkpointer: Checkpointer, step: int, state: Any) -> Any:
+  """`checkpointer.restore(step, state)`; a TrainState without a target
+  also restores from checkpoints written before TrainState existed (the
+  local metric's state then had only params, opt_state and step)."""
+  if not (isinstance(state, TrainState) and state.target_params is None):
+    return checkpointer.restore(step, state)
+  try:
+    return checkpointer.restore(step, state)
+  except ValueError:  # orbax: the tree on disk has no target_params
+    old = checkpointer.restore(step, {"params": state.params,
+                                      "opt_state": state.opt_state,
+                                      "step": state.step})
+    return state.replace(**old)
+
+
+def run_resumable(*, stage: str, state: Any,
+                  chunk_fn: Callable[[Any], tuple[Any, dict[str, Any]]],
+                  total_steps: int, steps_per_call: int | None = None,
+                  steps_done: Callable[[Any], int] | None = None,
+                  checkpointer: Checkpointer | None = None,
+                  writer: MetricWriter | None = None,
+                  checkpoint_every: int = 0, quiet: bool = False) -> Any:
+  """Calls `chunk_fn` until `total_steps`, logging, checkpointing, resuming.
+
+  `chunk_fn(state) -> (state, metrics)` advances either exactly
+  `steps_per_call` steps (then `total_steps` must be a multiple of it), or
+  a varying number that `steps_done(state)` reads from the state (DQN: a
+  round of episodes, counted in environment steps; the loop stops once
+  `steps_done(state) >= total_steps`). Give one of the two.
+
+  After every call the metrics go to `writer` as a row at the step reached
+  (a non-finite value of a 'loss' key raises FloatingPointError); without a
+  writer they are only checked. With a `checkpointer` the state is saved
+  whenever the step passes a multiple of `checkpoint_every`, and at the
+  end; a run that finds a checkpoint restores the latest one, drops the
+  metric rows past it and goes on from there. `chunk_fn` must then derive
+  its randomness from the step counter inside `state`, so that the resumed
+  run replays exactly the steps it lost.
 
   Returns:
     The final state.
   """
-  if total_steps % steps_per_call:
+  if (steps_per_call is None) == (steps_done is None):
+    raise ValueError(f"{stage}: give one of steps_per_call and steps_done")
+  if steps_per_call is not None and total_steps % steps_per_call:
     raise ValueError(f"{stage}: total_steps={total_steps} is not a multiple "
                      f"of steps_per_call={steps_per_call}")
+  if writer is None:
+    writer = MetricWriter(os.devnull, enabled=False)
   step = 0
   if checkpointer is not None:
     latest = checkpointer.latest_step()
     if latest is not None:
-      state = checkpointer.restore(latest, state)
+      state = _restore(checkpointer, latest, state)
       writer.truncate(stage, latest)
       step = latest
   progress = Progress(stage, total_steps, quiet=quiet)
   progress.update(step)
-  calls_per_log = max(1, (total_steps // steps_per_call) // 20)
-  call = 0
+  per_call = steps_per_call or 1
+  log_every = max(1, total_steps // per_call // 20) * per_call
   while step < total_steps:
     state, metrics = chunk_fn(state)
-    step += steps_per_call
-    call += 1
+    before = step
+    step = (step + steps_per_call if steps_done is None
+            else int(steps_done(state)))
     row = writer.write(stage, step, **metrics)
-    if call % calls_per_log == 0 or step >= total_steps:
+    if _crossed(before, step, log_every) or step >= total_steps:
       progress.update(step, **{k: v for k, v in row.items()
                                if k not in ("stage", "step")})
-    if checkpointer is not None and (step % checkpoint_every == 0
-                                     or step >= total_steps):
+    if checkpointer is not None and (
+        _crossed(before, step, checkpoint_every) or step >= total_steps):
       checkpointer.save(step, state)
   return state

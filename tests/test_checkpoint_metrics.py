@@ -18,7 +18,8 @@ from p2v_jax.metric_writer import MetricWriter
 
 
 def trained_metric_state():
-  """A LocalMetricState a few Adam steps in, so every leaf is non-trivial."""
+  """A local-metric TrainState a few Adam steps in, so every leaf is
+  non-trivial."""
   n = 12
   obs = np.linspace(0.0, 1.0, n, dtype=np.float32)[:, None]
   ds = TrajectoryDataset(obs=obs, traj_id=np.repeat([0, 1], 6).astype(
@@ -63,7 +64,8 @@ def test_checkpoint_round_trip_is_bit_identical(tmp_path):
   ckpt.close()
   # A new Checkpointer (as after a restart) restores against fresh state.
   restored = Checkpointer(tmp_path / "ckpt").restore(3, fresh)
-  assert isinstance(restored, lm.LocalMetricState)
+  assert isinstance(restored, training.TrainState)
+  assert restored.target_params is None
   assert int(restored.step) == 3
   assert_bit_identical(restored, expected)
   # The Adam moments really were non-trivial (the test could fail).
@@ -216,6 +218,68 @@ def test_resumed_run_matches_uninterrupted(tmp_path):
   assert [r["step"] for r in rows] == [2, 4, 6, 8, 10, 12]
   assert rows == read_rows(tmp_path / "ref.jsonl")
   assert ckpt.latest_step() == total
+
+
+def test_init_state_with_and_without_target():
+  params = {"w": jnp.arange(3.0)}
+  plain = training.init_state(params, optax.adam(1e-3))
+  assert plain.target_params is None and int(plain.step) == 0
+  # None is an empty subtree: the leaves are params then opt_state
+  assert len(jax.tree_util.tree_leaves(plain)) == len(
+      jax.tree_util.tree_leaves((params, plain.opt_state, plain.step)))
+  target = training.init_state(params, optax.adam(1e-3), with_target=True)
+  np.testing.assert_array_equal(target.target_params["w"], params["w"])
+  assert target.target_params["w"] is not params["w"]  # a copy
+
+
+def test_resumes_from_a_checkpoint_without_target_params(tmp_path):
+  """Local-metric checkpoints written before TrainState had three fields."""
+  state, fresh = trained_metric_state()
+  old = {"params": state.params, "opt_state": state.opt_state,
+         "step": state.step}
+  expected = jax.device_get(old)
+  ckpt = Checkpointer(tmp_path / "ckpt")
+  ckpt.save(3, old)
+
+  def must_not_run(s):
+    raise AssertionError("the checkpoint is at the last step")
+
+  restored = training.run_resumable(
+      stage="lm", state=fresh, chunk_fn=must_not_run, total_steps=3,
+      steps_per_call=3, checkpointer=ckpt, checkpoint_every=3, quiet=True)
+  assert isinstance(restored, training.TrainState)
+  assert restored.target_params is None
+  assert_bit_identical((restored.params, restored.opt_state, restored.step),
+                       (expected["params"], expected["opt_state"],
+                        expected["step"]))
+
+
+def test_run_resumable_with_varying_steps(tmp_path):
+  """`steps_done` reads the step from the state (DQN's rounds)."""
+  advance = iter([3, 0, 4, 5])
+
+  def chunk(state):
+    state = {"step": state["step"] + next(advance)}
+    return state, {"toy/loss": float(state["step"])}
+
+  path = tmp_path / "m.jsonl"
+  final = training.run_resumable(
+      stage="toy", state={"step": 0}, chunk_fn=chunk, total_steps=10,
+      steps_done=lambda s: s["step"], writer=MetricWriter(path), quiet=True)
+  assert final["step"] == 12  # stops at the first call past the total
+  assert [r["step"] for r in read_rows(path)] == [3, 3, 7, 12]
+  with pytest.raises(ValueError, match="one of"):
+    training.run_resumable(stage="toy", state={}, chunk_fn=chunk,
+                           total_steps=4, quiet=True)
+
+
+def test_run_resumable_without_writer_still_refuses_nan():
+  def chunk(state):
+    return state + 1, {"toy/loss": float("nan")}
+
+  with pytest.raises(FloatingPointError, match="toy/loss"):
+    training.run_resumable(stage="toy", state=0, chunk_fn=chunk,
+                           total_steps=2, steps_per_call=1, quiet=True)
 
 
 def test_run_resumable_rejects_partial_calls(tmp_path):

@@ -2,6 +2,8 @@
 learning on a tiny grid world, determinism, no recompiles, and the MuJoCo
 stepping env against data_gen.navigation."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,6 +12,8 @@ import pytest
 
 from p2v_jax.baselines import dqn
 from p2v_jax import nets
+from p2v_jax import training
+from p2v_jax.metric_writer import MetricWriter
 
 # ---------------------------------------------------------------------------
 # A deterministic numpy grid world (no mujoco): the agent and goal are cells
@@ -175,7 +179,7 @@ def test_update_chunk_does_not_recompile(compile_log):
       seed=0)
   buf = dqn.buffer_add(dqn.buffer_init(8, 5, 2),
                        *episodes([0, 1, 2], 5, [3, 1, 5]))
-  state = dqn.init_state(params, optimizer)
+  state = training.init_state(params, optimizer, with_target=True)
   with compile_log() as first:
     state, _ = chunk(state, buf)
   assert "jit(chunk)" in first
@@ -227,6 +231,21 @@ def test_budget_is_exact_and_counts_only_taken_steps():
                          **GRID_KW)
   assert log[-1]["env_steps"] == 37
   assert log[-1]["updates"] <= 37
+
+
+def test_rounds_are_written_and_a_nan_loss_stops(tmp_path):
+  path = tmp_path / "metrics.jsonl"
+  _, log = dqn.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=120,
+                         seed=3, writer=MetricWriter(path), **GRID_KW)
+  with open(path) as f:
+    rows = [json.loads(line) for line in f]
+  assert [r["step"] for r in rows] == [r["env_steps"] for r in log]
+  assert {r["stage"] for r in rows} == {"dqn"} and rows[-1]["step"] == 120
+  assert rows[-1]["dqn/loss"] == log[-1]["dqn/loss"]
+  # an infinite learning rate makes the parameters, then the loss, NaN
+  with pytest.raises(FloatingPointError, match="dqn/loss"):
+    dqn.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=400, seed=3,
+                  **dict(GRID_KW, learning_rate=float("inf")))
 
 
 # ---------------------------------------------------------------------------

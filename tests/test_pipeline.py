@@ -11,6 +11,7 @@ import pytest
 from p2v_jax.data.sources import make_dataset
 from experiments.configs import nav
 from p2v_jax import pipeline
+from p2v_jax.baselines import registry
 from p2v_jax.data.dataset import TrajectoryDataset
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -69,6 +70,21 @@ def test_smoke_run_writes_the_workdir_contract(smoke_run):
                "plans"):
     assert os.path.getsize(os.path.join(workdir, "figures", name + ".png"))
   assert json.load(open(os.path.join(workdir, "config.json")))["seed"] == 0
+  # every configured baseline, fitted by the registry, scored and noted
+  assert set(results["baselines"]) == set(config.eval.baselines)
+  assert set(results["baseline_notes"]) == set(config.eval.baselines)
+  assert "ground truth" in results["baseline_notes"]["oracle"]
+  assert set(results["vae"]) >= {"latent", "steps", "heldout"}
+  assert os.path.exists(os.path.join(workdir, "vae_embedding.npy"))
+  assert "baselines" in results["timings_s"]
+
+
+def test_unknown_baseline_is_refused_before_any_fit():
+  # "dijkstra" is now only "sptm_full"
+  with pytest.raises(ValueError, match="dijkstra"):
+    registry.fit_all(["sptm_1step", "dijkstra"], config=None, dataset=None,
+                     train_dataset=None, metric=None, lm_params=None,
+                     workdir="")
 
 
 def test_training_never_reads_pos(tmp_path):

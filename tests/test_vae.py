@@ -1,11 +1,14 @@
 """VAE baseline: shapes, learning on easy synthetic data, determinism,
 no recompiles in encode_all, and loud failures."""
 
+import json
+
 import numpy as np
 import pytest
 import scipy.stats
 
 from p2v_jax.baselines import vae
+from p2v_jax.metric_writer import MetricWriter
 
 
 def squares(n: int, seed: int = 0, side: int = 64,
@@ -103,3 +106,16 @@ def test_non_finite_input_and_loss_raise():
   # A likelihood std of 1e-30 overflows the squared error to inf.
   with pytest.raises(FloatingPointError, match="loss"):
     vae.train_vae(states, steps=10, steps_per_call=10, obs_std=1e-30)
+
+
+def test_writer_gets_a_row_per_chunk(tmp_path):
+  states, _ = line_states(200)
+  path = tmp_path / "metrics.jsonl"
+  vae.train_vae(states, steps=30, steps_per_call=10, seed=0,
+                writer=MetricWriter(path))
+  with open(path) as f:
+    rows = [json.loads(line) for line in f]
+  assert [(r["stage"], r["step"]) for r in rows] == [("vae", 10), ("vae", 20),
+                                                     ("vae", 30)]
+  assert set(rows[0]) == {"stage", "step", "vae/loss", "vae/recon_loss",
+                          "vae/kl"}

@@ -38,6 +38,8 @@ import optax
 from flax import nnx, struct
 
 from p2v_jax import nets
+from p2v_jax import training
+from p2v_jax.metric_writer import MetricWriter
 
 Reached = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -214,23 +216,7 @@ def sample_batch(key: jax.Array, buffer: ReplayBuffer, batch_size: int,
 
 
 # ---------------------------------------------------------------------------
-# Training state and the jitted update.
-
-
-@struct.dataclass
-class DQNState:
-  params: nnx.State
-  target_params: nnx.State
-  opt_state: optax.OptState
-  step: jax.Array  # int32 []
-
-
-def init_state(params: nnx.State,
-               optimizer: optax.GradientTransformation) -> DQNState:
-  return DQNState(params=params,
-                  target_params=jax.tree_util.tree_map(jnp.copy, params),
-                  opt_state=optimizer.init(params),
-                  step=jnp.zeros((), jnp.int32))
+# The jitted update (state: a training.TrainState with a target network).
 
 
 def make_update_chunk(net: nets.Network,
@@ -257,7 +243,7 @@ def make_update_chunk(net: nets.Network,
     loss = jnp.mean(optax.huber_loss(error, delta=huber_delta))
     return loss, (q_tm1, done)
 
-  def one_step(state: DQNState, buffer: ReplayBuffer):
+  def one_step(state: training.TrainState, buffer: ReplayBuffer):
     key = jax.random.fold_in(base_key, state.step)
     batch = sample_batch(key, buffer, batch_size, her_fraction)
     (loss, (q, done)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
@@ -272,7 +258,7 @@ def make_update_chunk(net: nets.Network,
     return state, {"dqn/loss": loss, "dqn/mean_q": jnp.mean(q),
                    "dqn/reached_fraction": jnp.mean(done)}
 
-  def chunk(state: DQNState, buffer: ReplayBuffer):
+  def chunk(state: training.TrainState, buffer: ReplayBuffer):
     state, metrics = jax.lax.scan(lambda s, _: one_step(s, buffer), state,
                                   None, length=updates_per_call)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
@@ -297,6 +283,35 @@ def make_act(net: nets.Network, num_actions: int):
 # Collection + training loop, and evaluation.
 
 
+@struct.dataclass
+class Collection:
+  """`train_dqn`'s loop state between rounds of episodes (host side).
+
+  Attributes:
+    train: the learner's state (with a target network).
+    buffer: the replay buffer.
+    env_steps: environment transitions collected so far.
+    rounds: rounds of episodes run.
+    episodes: non-empty episodes stored.
+    owed: gradient steps owed for the collected transitions, not yet run.
+    epsilon: the exploration rate of the last environment step.
+    metrics: host floats of the last update chunk ({} before the first).
+    empty_rounds: rounds in which every agent started at its goal.
+    rows: the log so far, one dict per round.
+  """
+
+  train: training.TrainState
+  buffer: ReplayBuffer
+  env_steps: int = struct.field(pytree_node=False)
+  rounds: int = struct.field(pytree_node=False)
+  episodes: int = struct.field(pytree_node=False)
+  owed: float = struct.field(pytree_node=False)
+  epsilon: float = struct.field(pytree_node=False)
+  metrics: dict[str, float] = struct.field(pytree_node=False)
+  empty_rounds: int = struct.field(pytree_node=False)
+  rows: tuple[dict[str, Any], ...] = struct.field(pytree_node=False)
+
+
 def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
               horizon: int = 10, hidden: Sequence[int] = (256, 256),
               fourier_octaves: int = 0, learning_rate: float = 1e-3,
@@ -306,7 +321,8 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
               grad_clip: float = 1.0, updates_per_step: float = 1.0,
               updates_per_call: int = 50, eps_start: float = 1.0,
               eps_end: float = 0.1, eps_fraction: float = 0.5,
-              quiet: bool = True) -> tuple[QFunction, list[dict[str, Any]]]:
+              quiet: bool = True, writer: MetricWriter | None = None
+              ) -> tuple[QFunction, list[dict[str, Any]]]:
   """Collects exactly `env_steps` environment steps and learns Q from them.
 
   Episodes of at most `horizon` steps run `env.num_envs` at a time from
@@ -317,6 +333,10 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
   transition and runs them in jitted chunks of `updates_per_call` (a last
   remainder of fewer than `updates_per_call` is not run).
 
+  The rounds are driven by `training.run_resumable`, one round per call,
+  counted in environment steps; there is no checkpointing (the MuJoCo
+  environment's state is not a pytree).
+
   Args:
     env: the environment (see the module docstring).
     reached: jax-traceable `(obs [B, D], goal [B, D]) -> bool [B]`.
@@ -324,6 +344,9 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
     seed: network init and all learner randomness (the env has its own).
     replay_size: buffer capacity in transitions (replay_size // horizon
       episodes).
+    quiet: no progress lines on stderr.
+    writer: where each round's row goes (stage 'dqn'); a non-finite loss
+      raises FloatingPointError with or without one.
 
   Returns:
     (the learned QFunction, log rows: one dict per round of episodes).
@@ -332,30 +355,28 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
     raise ValueError(f"env_steps must be >= 1, got {env_steps}")
   began = time.perf_counter()
   b = env.num_envs
-  obs, goal = env.reset()
-  obs_dim = obs.shape[1]
+  first_obs, first_goal = env.reset()
+  obs_dim = first_obs.shape[1]
   reached_fn = jax.jit(reached)
-  first = np.concatenate([obs, goal])
+  first = np.concatenate([first_obs, first_goal])
   net, params = nets.init_network(
       lambda rngs: QNetwork(obs_dim, env.num_actions, first.mean(0),
                             first.std(0), hidden=tuple(hidden),
                             fourier_octaves=fourier_octaves, rngs=rngs),
       seed)
   optimizer = optax.chain(optax.clip(grad_clip), optax.adam(learning_rate))
-  state = init_state(params, optimizer)
   chunk = make_update_chunk(
       net, optimizer, reached, batch_size=batch_size, gamma=gamma,
       her_fraction=her_fraction, target_tau=target_tau,
       huber_delta=huber_delta, updates_per_call=updates_per_call,
       seed=seed + 1)
   act = make_act(net, env.num_actions)
-  buffer = buffer_init(max(1, replay_size // horizon), horizon, obs_dim)
   act_key = jax.random.key(seed + 2)
-  steps, owed, episodes, rows = 0, 0.0, 0, []
-  metrics, eps, empty_rounds = {}, eps_start, 0
-  while steps < env_steps:
-    if rows:
-      obs, goal = env.reset()
+
+  def run_round(loop: Collection) -> tuple[Collection, dict[str, Any]]:
+    """One round of `b` episodes, then the gradient steps they owe."""
+    obs, goal = env.reset() if loop.rounds else (first_obs, first_goal)
+    steps, eps, state = loop.env_steps, loop.epsilon, loop.train
     ep_obs = np.repeat(obs[:, None], horizon + 1, axis=1)  # [B, T+1, D]
     ep_act = np.zeros((b, horizon), np.int32)
     length = np.zeros((b,), np.int32)
@@ -380,28 +401,39 @@ def train_dqn(env, reached: Reached, *, env_steps: int, seed: int,
       reached_count += int(done.sum())
       active &= ~done
       obs = nxt
+    empty_rounds = loop.empty_rounds
     if not length.any():
       empty_rounds += 1  # every start already counted as reached
       if empty_rounds > 1000:
         raise RuntimeError("reached(s_0, g) held for every episode of 1000 "
                            "rounds of resets; check `reached`")
-    buffer = buffer_add(buffer, ep_obs, ep_act, goal, length)
-    episodes += int((length > 0).sum())
-    owed += updates_per_step * int(length.sum())
+    buffer = buffer_add(loop.buffer, ep_obs, ep_act, goal, length)
+    stored = int((length > 0).sum())
+    owed = loop.owed + updates_per_step * int(length.sum())
+    metrics = loop.metrics
     while owed >= updates_per_call:
-      state, metrics = chunk(state, buffer)
+      state, chunk_metrics = chunk(state, buffer)
+      metrics = {k: float(v) for k, v in chunk_metrics.items()}
       owed -= updates_per_call
-    row = {"env_steps": steps, "episodes": episodes,
+    row = {"env_steps": steps, "episodes": loop.episodes + stored,
            "updates": int(state.step), "epsilon": float(eps),
-           "reached": reached_count / max(int((length > 0).sum()), 1),
-           "seconds": time.perf_counter() - began}
-    row.update({k: float(v) for k, v in metrics.items()})
-    if "dqn/loss" in row and not np.isfinite(row["dqn/loss"]):
-      raise FloatingPointError(f"dqn loss is {row['dqn/loss']} at {row}")
-    rows.append(row)
-    if not quiet and (len(rows) % 50 == 0 or steps >= env_steps):
-      print(f"[dqn] {steps}/{env_steps} env steps, {row}", flush=True)
-  return QFunction(net=net, params=state.params), rows
+           "reached": reached_count / max(stored, 1),
+           "seconds": time.perf_counter() - began, **metrics}
+    return loop.replace(
+        train=state, buffer=buffer, env_steps=steps, rounds=loop.rounds + 1,
+        episodes=loop.episodes + stored, owed=owed, epsilon=eps,
+        metrics=metrics, empty_rounds=empty_rounds,
+        rows=loop.rows + (row,)), row
+
+  start = Collection(
+      train=training.init_state(params, optimizer, with_target=True),
+      buffer=buffer_init(max(1, replay_size // horizon), horizon, obs_dim),
+      env_steps=0, rounds=0, episodes=0, owed=0.0, epsilon=eps_start,
+      metrics={}, empty_rounds=0, rows=())
+  loop = training.run_resumable(
+      stage="dqn", state=start, chunk_fn=run_round, total_steps=env_steps,
+      steps_done=lambda loop: loop.env_steps, writer=writer, quiet=quiet)
+  return QFunction(net=net, params=loop.train.params), list(loop.rows)
 
 
 def evaluate_dqn(env, q: QFunction, episodes: int = 500, horizon: int = 50,

@@ -1,243 +1,45 @@
 """VAE baseline (paper §5 baselines): the encoder mean is Phi.
 
-The original trained a ResNet-18 VAE with latent 2 and beta = 1 on the
-maze images and planned greedily on the L2 distance between encoder means.
-Here the encoder is our space-to-depth `ConvEncoder` (images) or an MLP
-(states); the image decoder mirrors it with sub-pixel convolutions (conv,
-then depth-to-space), keeping every convolution at 16x16 or below.
-
-Likelihoods, per example, summed over pixels / dimensions:
-- images (uint8 [N, H, W] or [N, H, W, C]): Bernoulli on x / 255 (default)
-  or a Gaussian with fixed std on x / 255;
-- states (float32 [N, D]): a Gaussian with fixed std on the normalised
-  state (mean / std of the training frames).
-The decoder adds a constant base (the logit of the mean training image, or
-zero for normalised states), so the static background is free from step 0
-and training spends its steps on what moves.
-
-Two measures against posterior collapse, both needed on c_maze images
-(measured: dropping either one, KL -> 0 and reconstructions stay the mean
-image): the encoder's log-variance starts at -4, and the KL weight warms up
-linearly to beta over the first third of training.
-
-The VAE sees only `obs`: no positions, no trajectory structure.
+Training (`train_vae`, on `obs` alone: no positions, no trajectory
+structure), encoding every frame, and the registry's baseline (`fit`:
+greedy on L2 between encoder means, cached in the run's workdir). The
+networks and the ELBO terms are in vae_nets.py.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import json
+import os
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from flax import nnx, struct
+from flax import nnx
 
+from p2v_jax import files
 from p2v_jax import nets
+from p2v_jax import planning
+from p2v_jax import training
+from p2v_jax.baselines import base
+from p2v_jax.baselines.vae_nets import ImageVAE, StateVAE, batch_terms, bind
+from p2v_jax.data.dataset import TrajectoryDataset
+from p2v_jax.metric_writer import MetricWriter
 
-LIKELIHOODS = ("bernoulli", "gaussian")
 METRIC_KEYS = ("recon_loss", "kl", "elbo")
-
-
-def depth_to_space(x: jax.Array, block: int) -> jax.Array:
-  """[B, H, W, C*block^2] -> [B, H*block, W*block, C]; inverts
-  `nets.space_to_depth`."""
-  b, h, w, c = x.shape
-  c_out = c // (block * block)
-  x = x.reshape(b, h, w, block, block, c_out)
-  return x.transpose(0, 1, 3, 2, 4, 5).reshape(b, h * block, w * block, c_out)
-
-
-class ImageVAE(nnx.Module):
-  """uint8 [B, S, S(, C)] <-> latent [B, L]; S divisible by 16.
-
-  Encoder: `nets.ConvEncoder` with 2L outputs (mean, log-variance), the
-  log-variance shifted by `logvar_offset` so the posterior starts narrow
-  (std e^-2 = 0.14 at the default -4). Frames that differ in a few pixels
-  give nearly equal encoder means at init; under unit-variance noise the
-  decoder cannot read them and the latent collapses (KL -> 0; measured on
-  c_maze even with a KL warm-up).
-  Decoder: dense to [S/16, S/16, 64], two (conv, depth-to-space x2) stages
-  to [S/4, S/4, 32], a conv to 16 C channels and depth-to-space x4.
-  """
-
-  def __init__(self, mean_image: np.ndarray, *, latent: int = 2,
-               likelihood: str = "bernoulli", obs_std: float = 0.1,
-               squeeze: bool = True, logvar_offset: float = -4.0,
-               channels: Sequence[int] = (32, 32, 64), dense: int = 128,
-               rngs: nnx.Rngs):
-    if likelihood not in LIKELIHOODS:
-      raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got "
-                       f"{likelihood!r}")
-    mean_image = np.asarray(mean_image, np.float32)  # [S, S, C] in [0, 1]
-    side, _, c = mean_image.shape
-    if side % 16 or mean_image.shape[1] != side:
-      raise ValueError(f"images must be square with a side divisible by 16, "
-                       f"got {mean_image.shape[:2]}")
-    self.latent = latent
-    self.likelihood = likelihood
-    self.obs_std = float(obs_std)
-    self.image_channels = c
-    self.squeeze = squeeze and c == 1  # output [B, S, S] like the input
-    self.logvar_offset = float(logvar_offset)
-    self.encoder = nets.ConvEncoder(
-        in_channels=c, channels=channels, dense=dense, latent=2 * latent,
-        image_size=side, rngs=rngs)
-    self.low = side // 16
-    top = channels[-1]
-    self.dense = nnx.Linear(latent, dense, rngs=rngs)
-    self.expand = nnx.Linear(dense, self.low * self.low * top, rngs=rngs)
-    self.up = nnx.List([
-        nnx.Conv(a, 4 * b, kernel_size=(3, 3), padding="SAME", rngs=rngs)
-        for a, b in ((top, channels[1]), (channels[1], channels[0]))])
-    self.out = nnx.Conv(channels[0], 16 * c, kernel_size=(3, 3),
-                        padding="SAME", rngs=rngs)
-    if likelihood == "bernoulli":
-      clipped = np.clip(mean_image, 1e-3, 1.0 - 1e-3)
-      base = np.log(clipped) - np.log1p(-clipped)
-    else:
-      base = mean_image
-    self.base = nnx.Variable(jnp.asarray(base))
-
-  def encode(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """uint8 [B, S, S(, C)] -> (mean [B, L], log-variance [B, L])."""
-    h = self.encoder(obs)
-    return h[:, :self.latent], h[:, self.latent:] + self.logvar_offset
-
-  def decode(self, z: jax.Array) -> jax.Array:
-    """[B, L] -> float32 [B, S, S, C]: Bernoulli logits or Gaussian means."""
-    h = jax.nn.relu(self.dense(z))
-    h = jax.nn.relu(self.expand(h))
-    h = h.reshape(z.shape[0], self.low, self.low, -1)
-    for conv in self.up:
-      h = jax.nn.relu(depth_to_space(conv(h), 2))
-    return depth_to_space(self.out(h), 4) + self.base[...][None]
-
-  def target(self, obs: jax.Array) -> jax.Array:
-    """uint8 [B, S, S(, C)] -> float32 [B, S, S, C] in [0, 1]."""
-    return nets.as_image_batch(obs)
-
-  def recon_loss(self, decoded: jax.Array, target: jax.Array) -> jax.Array:
-    """Negative log-likelihood of one image: [S, S, C] x [S, S, C] -> []."""
-    if decoded.ndim != 3 or decoded.shape != target.shape:
-      raise ValueError(f"expected two [S, S, C], got {decoded.shape}, "
-                       f"{target.shape}")
-    if self.likelihood == "bernoulli":
-      return jnp.sum(optax.sigmoid_binary_cross_entropy(decoded, target))
-    return _gaussian_nll(decoded, target, self.obs_std)
-
-  def to_obs(self, decoded: jax.Array) -> jax.Array:
-    """Decoder output [B, S, S, C] -> uint8 images (mean of the likelihood),
-    [B, S, S] when the input images had no channel axis."""
-    mean = (jax.nn.sigmoid(decoded) if self.likelihood == "bernoulli"
-            else decoded)
-    img = jnp.round(jnp.clip(mean, 0.0, 1.0) * 255.0).astype(jnp.uint8)
-    return img[..., 0] if self.squeeze else img
-
-
-class StateVAE(nnx.Module):
-  """float32 [B, D] <-> latent [B, L]: MLP encoder and decoder on the
-  normalised state; Gaussian likelihood with fixed std `obs_std`."""
-
-  def __init__(self, mean: np.ndarray, std: np.ndarray, *, latent: int = 2,
-               obs_std: float = 0.1, logvar_offset: float = -4.0,
-               hidden: Sequence[int] = (128, 128), rngs: nnx.Rngs):
-    d = int(np.asarray(mean).shape[0])
-    self.latent = latent
-    self.likelihood = "gaussian"
-    self.obs_std = float(obs_std)
-    self.logvar_offset = float(logvar_offset)
-    self.normalize = nets.Normalizer(mean, std)
-    self.encoder = nets.MLP([d, *hidden, 2 * latent], rngs=rngs)
-    self.decoder = nets.MLP([latent, *hidden[::-1], d], rngs=rngs)
-
-  def encode(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """[B, D] -> (mean [B, L], log-variance [B, L])."""
-    h = self.encoder(self.normalize(obs))
-    return h[:, :self.latent], h[:, self.latent:] + self.logvar_offset
-
-  def decode(self, z: jax.Array) -> jax.Array:
-    """[B, L] -> [B, D] means of the normalised state."""
-    return self.decoder(z)
-
-  def target(self, obs: jax.Array) -> jax.Array:
-    return self.normalize(obs)
-
-  def recon_loss(self, decoded: jax.Array, target: jax.Array) -> jax.Array:
-    """Negative log-likelihood of one state: [D] x [D] -> []."""
-    if decoded.ndim != 1 or decoded.shape != target.shape:
-      raise ValueError(f"expected two [D], got {decoded.shape}, "
-                       f"{target.shape}")
-    return _gaussian_nll(decoded, target, self.obs_std)
-
-  def to_obs(self, decoded: jax.Array) -> jax.Array:
-    """Normalised means [B, D] -> float32 states [B, D]."""
-    return (decoded / self.normalize.inv_std[...][None]
-            + self.normalize.mean[...][None])
-
-
-def _gaussian_nll(mean: jax.Array, target: jax.Array,
-                  std: float) -> jax.Array:
-  """Summed over all axes: 0.5 ((x - mu) / std)^2 + log(std sqrt(2 pi))."""
-  z = (target - mean) / std
-  const = math.log(std) + 0.5 * math.log(2.0 * math.pi)
-  return jnp.sum(0.5 * z * z + const)
-
-
-def gaussian_kl(mean: jax.Array, logvar: jax.Array) -> jax.Array:
-  """KL(N(mean, exp(logvar)) || N(0, I)) of one example: [L] x [L] -> []."""
-  if mean.ndim != 1 or logvar.shape != mean.shape:
-    raise ValueError(f"expected two [L], got {mean.shape}, {logvar.shape}")
-  return 0.5 * jnp.sum(mean**2 + jnp.exp(logvar) - logvar - 1.0)
-
-
-def example_terms(model, decoded: jax.Array, target: jax.Array,
-                  mean: jax.Array, logvar: jax.Array
-                  ) -> tuple[jax.Array, jax.Array]:
-  """(reconstruction NLL [], KL []) of one example; vmap over the batch."""
-  return model.recon_loss(decoded, target), gaussian_kl(mean, logvar)
-
-
-def batch_terms(model, obs: jax.Array, key: jax.Array | None
-                ) -> tuple[jax.Array, jax.Array]:
-  """Per-example (recon [B], kl [B]); `key=None` decodes the mean."""
-  mean, logvar = model.encode(obs)
-  z = mean
-  if key is not None:
-    z = mean + jnp.exp(0.5 * logvar) * jax.random.normal(key, mean.shape)
-  decoded = model.decode(z)
-  return jax.vmap(lambda *a: example_terms(model, *a))(
-      decoded, model.target(obs), mean, logvar)
-
-
-def bind(net: nets.Network, variables: tuple[nnx.State, nnx.State]):
-  """The module from `(params, constants)`. Jitted functions take the
-  constants (normalisation, the decoder's base image) as an argument rather
-  than baking them in, so runs of the same shapes share compiled code (and
-  the persistent compilation cache)."""
-  params, constants = variables
-  return nnx.merge(net.graphdef, params, constants)
-
-
-@struct.dataclass
-class VaeState:
-  params: nnx.State
-  opt_state: optax.OptState
-  key: jax.Array  # typed PRNG key, key(seed)
-  step: jax.Array  # int32 []
 
 
 def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                      *, batch_size: int, steps_per_call: int, beta: float,
-                     kl_warmup_steps: int, unroll: bool):
+                     kl_warmup_steps: int, unroll: bool, seed: int):
   """Returns jitted `chunk(state, constants, obs, train_idx)
-  -> (state, metrics)`, state donated.
+  -> (state, metrics)`, state (a training.TrainState) donated.
 
   Step s draws its batch and its reparameterisation noise from
-  `fold_in(state.key, s)`, so results do not depend on the chunking.
+  `fold_in(key(seed), s)`, so results do not depend on the chunking.
   The KL weight rises linearly from 0 to `beta` over the first
   `kl_warmup_steps` steps and stays there: with beta = 1 from step 0 the
   latent of c_maze images collapses (KL -> 0) before the decoder learns to
@@ -246,15 +48,17 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
   (XLA-CPU runs convolutions inside a while loop ~30x slower); otherwise
   the steps are a `lax.scan`.
   """
+  base_key = jax.random.key(seed)
+
   def loss_fn(params, constants, obs, key, beta_t):
     recon, kl = batch_terms(bind(net, (params, constants)), obs, key)
     loss = jnp.mean(recon + beta_t * kl)
     return loss, (jnp.mean(recon), jnp.mean(kl))
 
-  def one_step(state: VaeState, constants, obs: jax.Array,
+  def one_step(state: training.TrainState, constants, obs: jax.Array,
                train_idx: jax.Array):
     k_batch, k_noise = jax.random.split(
-        jax.random.fold_in(state.key, state.step))
+        jax.random.fold_in(base_key, state.step))
     idx = jax.random.choice(k_batch, train_idx, (batch_size,))
     beta_t = beta * jnp.minimum(
         1.0, (state.step + 1).astype(jnp.float32) / max(kl_warmup_steps, 1))
@@ -265,7 +69,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                           opt_state=opt_state, step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
-  def chunk(state: VaeState, constants, obs: jax.Array,
+  def chunk(state: training.TrainState, constants, obs: jax.Array,
             train_idx: jax.Array):
     if unroll:
       rows = []
@@ -405,7 +209,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
               likelihood: str | None = None, obs_std: float | None = None,
               kl_warmup_steps: int | None = None,
               holdout_fraction: float = 0.1, eval_chunk: int = 512,
-              log_fn: Callable[[int, dict[str, float]], Any] | None = None
+              writer: MetricWriter | None = None, quiet: bool = True
               ) -> VaeResult:
   """Trains a VAE on `obs` alone (no positions, no trajectories).
 
@@ -430,8 +234,9 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       normalised state); default 0.1.
     holdout_fraction: the share of frames (chosen at random with `seed`)
       kept out of training and used for `metrics`.
-    log_fn: called as `log_fn(step, {'vae/loss', 'vae/recon_loss',
-      'vae/kl'})` after every chunk, with host floats (training means).
+    writer: gets a row {'vae/loss', 'vae/recon_loss', 'vae/kl'} (training
+      means) after every chunk, stage 'vae'.
+    quiet: no progress lines on stderr.
 
   Returns:
     A VaeResult. Raises FloatingPointError on a non-finite training loss
@@ -480,31 +285,23 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
                            eval_fn)
 
   optimizer = optax.adam(learning_rate)
-  state = VaeState(params=params, opt_state=optimizer.init(params),
-                   key=jax.random.key(seed), step=jnp.zeros((), jnp.int32))
+  state = training.init_state(params, optimizer)
   chunk = make_train_chunk(net, optimizer, batch_size=batch_size,
                            steps_per_call=steps_per_call, beta=beta,
-                           kl_warmup_steps=kl_warmup_steps, unroll=image)
+                           kl_warmup_steps=kl_warmup_steps, unroll=image,
+                           seed=seed)
   obs_dev, idx_dev = jnp.asarray(obs), jnp.asarray(train_idx)
   start = time.perf_counter()
-  timed_from, timed_start = None, None
-  for call in range(calls):
-    if call == 1:  # the first call compiles; time the rest
-      jax.block_until_ready(state.params)
-      timed_from, timed_start = call, time.perf_counter()
-    state, metrics = chunk(state, constants, obs_dev, idx_dev)
-    row = {k: float(v) for k, v in jax.device_get(metrics).items()}
-    if not math.isfinite(row["vae/loss"]):
-      raise FloatingPointError(
-          f"vae step {(call + 1) * steps_per_call}: loss is {row['vae/loss']}"
-          f" (recon {row['vae/recon_loss']}, kl {row['vae/kl']}); stopping")
-    if log_fn is not None:
-      log_fn((call + 1) * steps_per_call, row)
+  # compiled ahead, so that steps_per_s counts steps only
+  compiled = chunk.lower(state, constants, obs_dev, idx_dev).compile()
+  compiled_at = time.perf_counter()
+  state = training.run_resumable(
+      stage="vae", state=state,
+      chunk_fn=lambda s: compiled(s, constants, obs_dev, idx_dev),
+      total_steps=calls * steps_per_call, steps_per_call=steps_per_call,
+      writer=writer, quiet=quiet)
   jax.block_until_ready(state.params)
   end = time.perf_counter()
-  steps_per_s = (
-      (calls - timed_from) * steps_per_call / (end - timed_start)
-      if timed_from is not None else calls * steps_per_call / (end - start))
   params = state.params
   metrics = _evaluate((params, constants), obs, holdout_idx, eval_chunk,
                       eval_fn)
@@ -512,7 +309,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       net=net, params=params, kind=kind, metrics=metrics,
       init_metrics=init_metrics, obs_shape=tuple(obs.shape[1:]),
       holdout_idx=holdout_idx, steps=calls * steps_per_call,
-      train_time_s=end - start, steps_per_s=steps_per_s,
+      train_time_s=end - start,
+      steps_per_s=calls * steps_per_call / (end - compiled_at),
       encode_fn=encode_fn, reconstruct_fn=jax.jit(reconstruct),
       decode_fn=jax.jit(decode))
 
@@ -550,3 +348,50 @@ def _as_obs(result: VaeResult, obs: np.ndarray) -> np.ndarray:
   if result.kind == "state":
     obs = obs.astype(np.float32)
   return obs
+
+
+def vae_embedding(config, ds: TrajectoryDataset,
+                  workdir: str) -> tuple[np.ndarray, dict[str, Any]]:
+  """The VAE baseline's latent means of every node, trained on `obs` only.
+
+  Cached in workdir (vae_embedding.npy, vae.json) so a resumed run does not
+  retrain; also writes figures/vae_samples.png (reconstructions and prior
+  samples) for images when `config.figures`.
+
+  Returns:
+    (float32 [N, latent] encoder means, vae.json's dict).
+  """
+  emb_path = os.path.join(workdir, "vae_embedding.npy")
+  info_path = os.path.join(workdir, "vae.json")
+  if os.path.exists(emb_path) and os.path.exists(info_path):
+    with open(info_path) as f:
+      return np.load(emb_path), json.load(f)
+  c = config.eval
+  result = train_vae(ds.obs, latent=c.vae_latent, steps=c.vae_steps or None,
+                     seed=config.seed)
+  emb = encode_all(result, ds.obs)
+  info = {"latent": c.vae_latent, "steps": result.steps,
+          "train_seconds": round(result.train_time_s, 1),
+          "heldout": result.metrics, "heldout_at_init": result.init_metrics}
+  if ds.is_image and config.figures:
+    # matplotlib only when figures are asked for
+    # pylint: disable-next=import-outside-toplevel
+    from p2v_jax.plots import figures as viz
+    rng = np.random.default_rng(0)
+    frames = ds.obs[rng.choice(ds.num_frames, 8, replace=False)]
+    viz.plot_vae_samples(os.path.join(workdir, "figures", "vae_samples.png"),
+                         frames, reconstructions(result, frames),
+                         samples(result, 8, seed=config.seed))
+  files.save_npy(emb_path, emb)
+  files.write_json(info_path, info)
+  return emb, info
+
+
+def fit(inputs: base.FitInputs) -> base.Fitted:
+  """The registry's `vae` baseline: greedy on L2 between encoder means;
+  results.json gains `vae` (vae.json: steps, held-out ELBO terms)."""
+  emb, info = vae_embedding(inputs.config, inputs.dataset, inputs.workdir)
+  return base.Fitted(
+      note="greedy on L2 in a VAE's latent space (encoder mean), trained "
+           "on the same observations", goal_cost=planning.embedding_cost,
+      aux=jnp.asarray(emb), results={"vae": info})

@@ -1,17 +1,16 @@
-"""`clean-v1` evaluation of a trained run, its baselines, and its figures.
+"""`clean-v1` evaluation of a trained run and of its fitted baselines.
 
-This is the only part of the pipeline that reads `pos` (ground truth): to
-score episodes, for the oracle baseline (labelled as such) and for plots.
+Evaluation only scores: the baselines arrive fitted (baselines/registry.py)
+and the figures are drawn by plots/run_figures.py. This is the only part of
+the pipeline that reads `pos` (ground truth): to score episodes, and (with
+figures and the oracle baseline, labelled as such) for context.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -23,28 +22,9 @@ from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax import planning
+from p2v_jax.baselines.base import Fitted
 from p2v_jax.data.dataset import TrajectoryDataset
-from p2v_jax.local_metric import LocalMetric, score_pairs
-
-
-@dataclasses.dataclass(frozen=True)
-class LocalMetricGoalCost:
-  """SPTM 1-step: the local-metric score f(n, g) as the goal cost."""
-
-  metric: LocalMetric
-
-  def __call__(self, cand, goals, aux):
-    params, query_features, key_features = aux
-    query = jax.tree_util.tree_map(lambda f: f[cand], query_features)
-    key = jax.tree_util.tree_map(lambda f: f[goals][:, None], key_features)
-    return self.metric.combine(params, query, key)
-
-
-def position_cost(cand, goals, pos):
-  """Oracle: true straight-line distance (context only; uses ground truth).
-  For segments [N, S, 2], the mean distance over segments."""
-  d = jnp.linalg.norm(pos[cand] - pos[goals][:, None], axis=-1)
-  return d.mean(-1) if pos.ndim == 3 else d
+from p2v_jax.local_metric import LocalMetric
 
 
 def success_radius(eval_config, ds: TrajectoryDataset,
@@ -111,129 +91,77 @@ def ground_truth(ds: TrajectoryDataset) -> np.ndarray:
   return ds.pos
 
 
-def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
-                 metric: LocalMetric, lm_params, net, params,
-                 inputs: np.ndarray, workdir: str) -> dict[str, Any]:
-  """Scores Plan2Vec and the baselines on the same graph and test pairs.
+def scoring_setup(eval_config, ds: TrajectoryDataset
+                  ) -> tuple[np.ndarray, float, np.ndarray]:
+  """What every planner is scored on: (ground truth [N, 2] or [N, S, 2],
+  success radius, int32 [episodes, 2] test pairs)."""
+  truth = ground_truth(ds)
+  radius = success_radius(eval_config, ds, truth)
+  return truth, radius, evaluation_pairs(eval_config, ds, truth, radius)
 
-  `inputs` [N, F] is what Phi reads (models.phi_inputs of every node).
+
+def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
+                 net, params, inputs: np.ndarray, workdir: str,
+                 baselines: dict[str, Fitted]) -> dict[str, Any]:
+  """Scores Plan2Vec and the fitted baselines on the same graph and pairs.
+
+  Writes embedding.npy (Phi of every node) and eval_paths.npy (Plan2Vec's
+  first 20 walks) into `workdir`.
+
+  Args:
+    inputs: [N, F] what Phi reads (models.phi_inputs of every node).
+    baselines: name -> Fitted, from baselines.registry.fit_all.
+
+  Returns:
+    results.json's evaluation entries; `baselines` holds each baseline's
+    success rate under its name.
   """
   c = config.eval
-  truth = ground_truth(ds)
-  radius = success_radius(c, ds, truth)
+  truth, radius, pairs = scoring_setup(c, ds)
   embedding = np.asarray(
       p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
   files.save_npy(os.path.join(workdir, "embedding.npy"), embedding)
-  pairs = evaluation_pairs(c, ds, truth, radius)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
   optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
                                          truth, radius)
 
-  def run(goal_cost, aux):
-    paths = np.asarray(planning.greedy_walks(
+  def walk(goal_cost, aux):
+    return np.asarray(planning.greedy_walks(
         graph, aux, starts, goals, goal_cost=goal_cost, horizon=c.horizon))
-    return planning.evaluate(paths, pairs, truth, optimal,
-                             radius), paths
 
-  main, paths = run(planning.embedding_cost, jnp.asarray(embedding))
-  main.update(beyond_success(config, ds, graph, embedding, pairs, paths,
-                             optimal, radius))
+  paths = walk(planning.embedding_cost, jnp.asarray(embedding))
+  main = planning.evaluate(paths, pairs, truth, optimal, radius)
+  main.update(beyond_success(config, ds, truth, graph, embedding, pairs,
+                             paths, optimal, radius))
   main["success_radius"] = radius
-  extra = {}
-  baselines, by_length = {}, {}
-
-  def record(name, walked):
-    ok, _ = planning.score_walks(walked, pairs[:, 1], truth,
-                                 radius)
-    baselines[name] = float(ok.mean())
-    by_length[name] = eval_metrics.success_by_plan_length(ok, optimal)
-
-  for name in c.baselines:
-    if name == "sptm_1step":
-      features = nbr_lib.encode_all(metric, lm_params, ds.obs)
-      record(name, run(LocalMetricGoalCost(metric), (lm_params, *features))[1])
-    elif name == "random":
-      # every learned part untrained: for images, the conv encoder too
-      rmetric, rlm_params = models.build_local_metric(config, ds.obs,
-                                                      config.seed + 1000)
-      rinputs = models.phi_inputs(config, rmetric, rlm_params, ds.obs)
-      rnet, rparams = models.build_embedding(config, rinputs,
-                                             config.seed + 1000)
-      remb = p2v_lib.embed_nodes(rnet, rparams, jnp.asarray(rinputs))
-      record(name, run(planning.embedding_cost, remb)[1])
-    elif name == "oracle":
-      record(name, run(position_cost, jnp.asarray(truth))[1])
-    elif name in ("dijkstra", "sptm_full"):
-      reached = optimal <= c.horizon
-      baselines[name] = float(np.mean(reached))
-      by_length[name] = eval_metrics.success_by_plan_length(reached, optimal)
-    elif name == "vae":
-      vae_emb, vae_info = vae_embedding(config, ds, workdir)
-      record(name, run(planning.embedding_cost, jnp.asarray(vae_emb))[1])
-      extra["vae"] = vae_info
+  success, by_length, notes, extra = {}, {}, {}, {}
+  for name, fitted in baselines.items():
+    if fitted.full_search:
+      ok = optimal <= c.horizon
     else:
-      raise ValueError(f"unknown baseline {name!r}")
+      ok, _ = planning.score_walks(walk(fitted.goal_cost, fitted.aux),
+                                   pairs[:, 1], truth, radius)
+    success[name] = float(np.mean(ok))
+    by_length[name] = eval_metrics.success_by_plan_length(ok, optimal)
+    notes[name] = fitted.note
+    extra.update(fitted.results)
   files.save_npy(os.path.join(workdir, "eval_paths.npy"), paths[:20])
   return {
       "domain": config.layout, "obs": config.obs, "method": "plan2vec",
       "protocol": "clean-v1", "seed": config.seed, **main,
-      "baselines": baselines, "baselines_by_plan_length": by_length,
-      **extra,
-      "baseline_notes": {
-          "vae": "greedy on L2 in a VAE's latent space (encoder mean), "
-                 "trained on the same observations",
-          "oracle": "greedy on true distance: uses ground truth, context only",
-          "dijkstra": "full search (fewest hops) on the same learned graph, "
-                      "success within the horizon",
-          "sptm_1step": "greedy on the local metric score f(n, g)",
-          "sptm_full": "Dijkstra on the same learned graph (full search; its "
-                       "cost is expanded_per_query.sptm_full)",
-          "random": "Phi with untrained weights, same architecture"},
+      "baselines": success, "baselines_by_plan_length": by_length,
+      **extra, "baseline_notes": notes,
   }
 
 
-def vae_embedding(config, ds: TrajectoryDataset,
-                  workdir: str) -> tuple[np.ndarray, dict[str, Any]]:
-  """The VAE baseline's latent means of every node, trained on `obs` only.
-
-  Cached in workdir (vae_embedding.npy, vae.json) so a resumed evaluation
-  does not retrain; also writes figures/vae_samples.png (reconstructions
-  and prior samples) for images.
-  """
-  from p2v_jax.baselines import vae as vae_lib  # pylint: disable=import-outside-toplevel
-  emb_path = os.path.join(workdir, "vae_embedding.npy")
-  info_path = os.path.join(workdir, "vae.json")
-  if os.path.exists(emb_path) and os.path.exists(info_path):
-    with open(info_path) as f:
-      return np.load(emb_path), json.load(f)
-  c = config.eval
-  result = vae_lib.train_vae(ds.obs, latent=c.vae_latent,
-                             steps=c.vae_steps or None, seed=config.seed)
-  emb = vae_lib.encode_all(result, ds.obs)
-  info = {"latent": c.vae_latent, "steps": result.steps,
-          "train_seconds": round(result.train_time_s, 1),
-          "heldout": result.metrics, "heldout_at_init": result.init_metrics}
-  if ds.is_image and config.figures:
-    from p2v_jax.plots import figures as viz  # pylint: disable=import-outside-toplevel
-    rng = np.random.default_rng(0)
-    frames = ds.obs[rng.choice(ds.num_frames, 8, replace=False)]
-    viz.plot_vae_samples(os.path.join(workdir, "figures", "vae_samples.png"),
-                         frames, vae_lib.reconstructions(result, frames),
-                         vae_lib.samples(result, 8, seed=config.seed))
-  files.save_npy(emb_path, emb)
-  files.write_json(info_path, info)
-  return emb, info
-
-
-def beyond_success(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
-                   embedding: np.ndarray, pairs: np.ndarray,
-                   paths: np.ndarray, optimal: np.ndarray,
-                   radius: float) -> dict[str, Any]:
+def beyond_success(config, ds: TrajectoryDataset, truth: np.ndarray,
+                   graph: graph_lib.Graph, embedding: np.ndarray,
+                   pairs: np.ndarray, paths: np.ndarray,
+                   optimal: np.ndarray, radius: float) -> dict[str, Any]:
   """SPL, success against plan length, the rank correlation of
   ||Phi(x) - Phi(g)|| with the true shortest-path length, and the planning
   cost of greedy vs full search (SPTM full = Dijkstra) on a few test pairs."""
   c = config.eval
-  truth = ground_truth(ds)
   success, hops = planning.score_walks(paths, pairs[:, 1], truth,
                                        radius)
   out = {"spl": eval_metrics.spl(success, hops, optimal),
@@ -295,95 +223,3 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   dist = np.linalg.norm(ds.pos[paths] - heldout.pos[pairs[:, 1]][:, None],
                         axis=-1)
   return float(np.mean((dist < c.success_radius).any(axis=1)))
-
-
-def write_sequence_figures(config, ds: TrajectoryDataset,
-                           graph: graph_lib.Graph, metric: LocalMetric,
-                           lm_params, workdir: str) -> None:
-  """Rope / StreetLearn figures: neighbours per node split into same- and
-  other-trajectory neighbours (paper Fig. 8) and a visual plan strip with
-  trajectory / step above and the local-metric score of each step below
-  (Fig. 9)."""
-  from p2v_jax.plots import figures as viz  # pylint: disable=import-outside-toplevel
-  out = os.path.join(workdir, "figures")
-  idx, mask = jax.device_get((graph.idx, graph.mask))
-  same = (ds.traj_id[idx] == ds.traj_id[:, None]) & mask
-  viz.plot_neighbor_histogram(os.path.join(out, "neighbors_per_node.png"),
-                              same.sum(1), (mask & ~same).sum(1),
-                              threshold=config.graph.radius)
-  paths = np.load(os.path.join(workdir, "eval_paths.npy"))
-  truth = ground_truth(ds)
-  pairs = evaluation_pairs(config.eval, ds, truth,
-                           success_radius(config.eval, ds, truth))
-  ok, hops = planning.score_walks(paths, pairs[:len(paths), 1], truth,
-                                  success_radius(config.eval, ds, truth))
-  pick = int(np.argmax(ok)) if ok.any() else 0
-  walk = paths[pick][:hops[pick] + 1] if ok[pick] else paths[pick]
-  walk = walk[np.concatenate([[True], walk[1:] != walk[:-1]])][:12]
-  goal = int(pairs[pick, 1])
-  frames = np.concatenate([walk, [goal]])
-  scores = score_pairs(metric, lm_params, ds.obs, walk[:-1].astype(np.int32),
-                       walk[1:].astype(np.int32)) if len(walk) > 1 else []
-  below = [f"f={s:.2f}" for s in np.asarray(scores)] + ["", "goal"]
-  above = [f"traj {ds.traj_id[i]} / t {ds.t[i]}" for i in frames]
-  viz.plot_plan_strip(os.path.join(out, "plan_strip.png"), ds.obs[frames],
-                      above, below[:len(frames)],
-                      title=("reached" if ok[pick] else "not reached") +
-                      f" in {len(walk) - 1} hops")
-
-
-def write_figures(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
-                  metric: LocalMetric, lm_params, workdir: str) -> None:
-  """Paper figures 3a, 3c, 4, 5 and sample plans into workdir/figures/."""
-  from p2v_jax.plots import figures as viz  # matplotlib only when figures are asked for
-
-  if config.domain != "navigation":
-    write_sequence_figures(config, ds, graph, metric, lm_params, workdir)
-    if config.domain == "rope":
-      return
-  out = os.path.join(workdir, "figures")
-  walls = np.asarray(ds.meta.get("walls", np.zeros((0, 2, 2))), np.float64)
-  if walls.size == 0:
-    walls = np.zeros((0, 2, 2))
-  rng = np.random.default_rng(0)
-  n = ds.num_frames
-  nxt = ds.next_index()
-  has = np.nonzero(nxt >= 0)[0]
-  near_a = rng.choice(has, min(3000, len(has)))
-  rand_a, rand_b = rng.integers(0, n, (2, 3000))
-  first = np.concatenate([near_a, rand_a]).astype(np.int32)
-  second = np.concatenate([nxt[near_a], rand_b]).astype(np.int32)
-  scores = score_pairs(metric, lm_params, ds.obs, first, second)
-  true_dist = np.linalg.norm(ds.pos[first] - ds.pos[second], axis=1)
-  viz.plot_local_metric_vs_distance(
-      os.path.join(out, "local_metric_vs_distance.png"), true_dist, scores,
-      threshold=config.graph.radius)
-  src, dst, _ = graph_lib.edge_list(graph)
-  viz.plot_graph(os.path.join(out, "graph.png"), ds.pos, src, dst,
-                 ds.traj_id[src] != ds.traj_id[dst], walls=walls)
-  embedding = np.load(os.path.join(workdir, "embedding.npy"))
-  goal = int(planning.test_pairs(n, 1, config.eval.seed)[0, 1])
-  value = np.linalg.norm(embedding - embedding[goal], axis=1)
-  viz.plot_value_map(os.path.join(out, "value_map.png"), ds.pos, value,
-                     ds.pos[goal], walls=walls,
-                     title="learned cost-to-go ||Phi(x) - Phi(g)||")
-  viz.plot_embedding(os.path.join(out, "embedding.png"), embedding, ds.pos,
-                     walls=walls)
-  paths = np.load(os.path.join(workdir, "eval_paths.npy"))[:8]
-  goals = planning.test_pairs(n, config.eval.episodes,
-                              config.eval.seed)[:len(paths), 1]
-  success, hops = planning.score_walks(paths, goals, ds.pos,
-                                       config.eval.success_radius)
-  trimmed = [p[:h + 1] if ok else p for p, ok, h in zip(paths, success, hops)]
-  viz.plot_plans(os.path.join(out, "plans.png"), ds.pos, trimmed, goals,
-                 success, walls=walls)
-  if ds.is_image:
-    idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
-    queries = rng.choice(n, 5, replace=False)
-    order = np.argsort(np.where(mask[queries], cost[queries], np.inf), 1)
-    nbrs = np.take_along_axis(np.where(mask[queries], idx[queries], -1),
-                              order, 1)[:, :6]
-    nbr_cost = np.take_along_axis(cost[queries], order, 1)[:, :6]
-    viz.plot_frame_neighbors(
-        os.path.join(out, "frame_neighbors.png"), ds.obs, queries, nbrs,
-        nbr_cost, [f"traj {ds.traj_id[q]} / t {ds.t[q]}" for q in queries])
