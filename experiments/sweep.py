@@ -1,68 +1,49 @@
-r"""Runs navigation configs over several seeds and tabulates clean-v1 results.
+r"""Runs pipeline configs over several seeds and tabulates clean-v1 results.
 
-  python -m experiments.sweep --configs=open_room_state,table_state,c_maze_state \
-      --seeds=0,1,2 --out=workdirs/sweep [--override=data.n_rollouts=100]
-  python -m experiments.sweep --config_module=streetlearn --configs=small,medium \
-      --seeds=0,1,2 --out=workdirs/streetlearn
+  python -m experiments.sweep --workdir=workdirs/sweep \
+      --config=experiments/configs/sweep.py \
+      --config.configs="('open_room_state','table_state','c_maze_state')" \
+      [--config.overrides=data.n_rollouts=100 --config.tag=_n100]
+  python -m experiments.sweep --workdir=workdirs/streetlearn \
+      --config=experiments/configs/sweep.py:streetlearn
 
-Each (config, seed) runs in OUT/<config>[<tag>]/seed<k> (resumable: finished
-runs are read back, not recomputed). Writes OUT/summary.json and prints a
-markdown table of mean ± std over seeds.
+Each (config, seed) runs in WORKDIR/<config>[<tag>]/seed<k> (resumable:
+finished runs are read back, not recomputed). Writes WORKDIR/summary.json
+and prints a markdown table of mean ± std over seeds. --out is an alias of
+--workdir.
 """
 
+import functools
+import importlib
 import os
 
 from absl import app
 from absl import flags
 from absl import logging
+from ml_collections import config_flags
 
-from p2v_jax import files
 from p2v_jax.data.sources import make_dataset, make_heldout
-import importlib
-from p2v_jax import pipeline
-from p2v_jax.paper import seed_sweeps as sweep_lib
+from p2v_jax.paper import seed_sweeps
 
-_CONFIGS = flags.DEFINE_list("configs", ["c_maze_state"],
-                             "get_config args of --config_module.")
-_MODULE = flags.DEFINE_enum("config_module", "nav",
-                            ["nav", "rope", "streetlearn"],
-                            "experiments/configs/<module>.py")
-_SEEDS = flags.DEFINE_list("seeds", ["0", "1", "2"], "Training seeds.")
-_OUT = flags.DEFINE_string("out", None, "Output folder.")
-_OVERRIDE = flags.DEFINE_multi_string(
-    "override", [], "dotted.key=value applied to every config.")
-_TAG = flags.DEFINE_string("tag", "", "Suffix of the per-config folders.")
-flags.mark_flags_as_required(["out"])
+_CONFIG = config_flags.DEFINE_config_file(
+    "config", os.path.join(os.path.dirname(__file__), "configs", "sweep.py"),
+    "Config file (default experiments/configs/sweep.py).", lock_config=True)
+_WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
+flags.DEFINE_alias("out", "workdir")
+flags.mark_flags_as_required(["workdir"])
+
 
 def main(argv):
   del argv
   logging.set_verbosity(logging.WARNING)
-  rows = []
-  configs = importlib.import_module(f"experiments.configs.{_MODULE.value}")
-  for arg in _CONFIGS.value:
-    for seed in map(int, _SEEDS.value):
-      config = configs.get_config(arg)
-      config.seed = seed
-      config.quiet = True
-      sweep_lib.apply_overrides(config, _OVERRIDE.value)
-      name = (arg or _MODULE.value).replace(",", "_")
-      workdir = os.path.join(_OUT.value, name + _TAG.value, f"seed{seed}")
-      results = sweep_lib.read_results(workdir)
-      if results is None:
-        results = pipeline.train_and_evaluate(
-            config, workdir, make_dataset, make_heldout=make_heldout)
-
-      rows.append(dict(results, config=name, tag=_TAG.value))
-      print(f"{name}{_TAG.value} seed {seed}: success "
-            f"{results['success_rate']:.3f} path_ratio "
-            f"{results['path_ratio']:.3f} total "
-            f"{results['timings_s']['total']:.1f}s", flush=True)
-  summary = sweep_lib.summarize(rows)
-  os.makedirs(_OUT.value, exist_ok=True)
-  path = os.path.join(_OUT.value, f"summary{_TAG.value}.json")
-  files.write_json(path, {"rows": rows, "summary": summary})
-  print(sweep_lib.markdown(summary, _OVERRIDE.value))
+  sweep = _CONFIG.value
+  configs = importlib.import_module(f"experiments.configs.{sweep.module}")
+  summary = seed_sweeps.run_sweep(sweep, _WORKDIR.value, configs.get_config,
+                                  make_dataset, make_heldout,
+                                  log=functools.partial(print, flush=True))
+  print(seed_sweeps.markdown(summary, list(sweep.overrides)))
   return 0
+
 
 if __name__ == "__main__":
   app.run(main)

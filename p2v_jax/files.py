@@ -124,6 +124,56 @@ def package_versions() -> dict[str, str]:
   return out
 
 
+def config_dict(config: Any) -> dict[str, Any]:
+  """`config` (a ConfigDict or a mapping) as the plain dict its JSON reads
+  back as: tuples become lists, so it compares equal to a stored copy."""
+  if hasattr(config, "to_json_best_effort"):
+    return json.loads(config.to_json_best_effort(sort_keys=True))
+  return json.loads(json.dumps(config, sort_keys=True, default=str))
+
+
+def provenance(config: Any) -> dict[str, Any]:
+  """Where a result came from: {"commit", "dirty", "config", "versions"}
+  (the git checkout, the full config as a dict, package versions)."""
+  return dict(git_commit(), config=config_dict(config),
+              versions=package_versions())
+
+
+def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
+  if not isinstance(value, dict):
+    return {prefix: value}
+  out = {}
+  for k, v in value.items():
+    out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+  return out
+
+
+def provenance_differences(found: dict[str, Any], config: Any,
+                           commit: str | None) -> list[str]:
+  """What makes a stored result `found` stale against `config` and the
+  checkout at `commit`: empty when its "commit" and "config" match; a
+  result with no "commit" key (written before provenance was recorded)
+  differs, one whose commit is None (not made in a git checkout) matches
+  only a None `commit`.
+  """
+  out = []
+  if "commit" not in found:
+    out.append("no commit recorded")
+  elif found["commit"] != commit:
+    out.append(f"commit {str(found['commit'])[:12]} != {str(commit)[:12]}")
+  if "config" not in found:
+    out.append("no config recorded")
+  else:
+    old, new = _flat(found["config"]), _flat(config_dict(config))
+    keys = sorted(k for k in set(old) | set(new) if old.get(k, KeyError)
+                  != new.get(k, KeyError))
+    if keys:
+      shown = ", ".join(keys[:5]) + (f" (+{len(keys) - 5} more)"
+                                     if len(keys) > 5 else "")
+      out.append(f"config differs in {shown}")
+  return out
+
+
 def default_compile_cache_dir() -> str:
   """$P2V_COMPILE_CACHE if set, else <user cache dir>/p2v_jax/jax_cache."""
   if os.environ.get(COMPILE_CACHE_ENV):

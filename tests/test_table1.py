@@ -64,8 +64,10 @@ def test_margins_with_dqn_and_without():
 def test_table1_smoke_end_to_end(tmp_path):
   out = tmp_path / "t1"
   cmd = [sys.executable, "-m", "experiments.table1", f"--workdir={out}",
-         "--smoke", "--domains=open_room", "--obs=state", "--nodqn",
-         "--sample_rollouts=20", "--cost_rollouts=30,60", "--cost_queries=3"]
+         "--config=experiments/configs/table1_suite.py:smoke",
+         "--config.layouts=open_room", "--config.obs=state",
+         "--config.dqn=False", "--config.sample_rollouts=20",
+         "--config.cost_rollouts=30,60", "--config.cost_queries=3"]
   proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900,
                         cwd=os.path.dirname(os.path.dirname(__file__)))
   assert proc.returncode == 0, proc.stderr[-3000:]
@@ -102,7 +104,10 @@ def test_table1_smoke_end_to_end(tmp_path):
                "fig6_right_planning_cost.png"):
     assert (out / "figures" / name).stat().st_size > 1000
   # a second call resumes: nothing is recomputed, the table is the same
-  again = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+  # (stale=reuse: a commit landing meanwhile would make the cells stale;
+  # tests/test_provenance.py checks that default)
+  again = subprocess.run(cmd + ["--config.stale=reuse"], capture_output=True,
+                         text=True, timeout=300,
                          cwd=os.path.dirname(os.path.dirname(__file__)))
   assert again.returncode == 0, again.stderr[-3000:]
   assert "running" not in again.stderr

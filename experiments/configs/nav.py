@@ -24,7 +24,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
 
   c = ml_collections.ConfigDict()
   c.seed = 0
-  c.domain = "navigation"
+  c.family = "navigation"  # navigation, rope or streetlearn
   c.layout = layout
   c.obs = obs
   c.data_path = ""  # an existing dataset .npz instead of generating one

@@ -23,7 +23,7 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
                      f"{arg!r}")
   smoke = arg == "smoke"
   c = nav.get_config("c_maze_image" + (",smoke" if smoke else ""))
-  c.domain = "rope"
+  c.family = "rope"
   c.layout = "rope"
   c.data = ml_collections.ConfigDict(dict(
       n_trajectories=4 if smoke else 18,

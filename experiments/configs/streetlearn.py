@@ -28,7 +28,7 @@ def get_config(arg: str = "small") -> ml_collections.ConfigDict:
     raise ValueError(f"config arg must be '<{'|'.join(SIZES)}>[,smoke]', "
                      f"got {arg!r}")
   c = nav.get_config("c_maze_image" + (",smoke" if smoke else ""))
-  c.domain = "streetlearn"
+  c.family = "streetlearn"
   c.layout = f"streetlearn_{subset}"
   c.data = ml_collections.ConfigDict(dict(
       root="", subset=subset, allow_pickle=False, traj_len=10, coverage=4,

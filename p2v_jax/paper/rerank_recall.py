@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from p2v_jax import files
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import pipeline
 from p2v_jax.data.dataset import TrajectoryDataset
@@ -84,3 +85,13 @@ def _unordered_pairs(cand: np.ndarray) -> int:
   second = cand.reshape(-1).astype(np.int64)
   return int(len(np.unique(np.minimum(first, second) * n
                            + np.maximum(first, second))))
+
+
+def check(config, workdir: str, make_dataset) -> dict:
+  """`run` for a rerank config (experiments/configs/rerank.py) on the data
+  of `config.pipeline`; also writes the result to WORKDIR/recall.json."""
+  out = run(config.pipeline, make_dataset(config.pipeline), workdir,
+            config.rows, config.num_candidates, seed=config.seed,
+            pool=config.pool, once_per_pair=config.once_per_pair)
+  files.write_json(os.path.join(workdir, "recall.json"), out)
+  return out

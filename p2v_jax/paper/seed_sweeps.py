@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any
+from typing import Any, Callable
 
 import ml_collections
 import numpy as np
+
+from p2v_jax import files
+from p2v_jax import pipeline
 
 
 def apply_overrides(config: ml_collections.ConfigDict,
@@ -83,3 +86,34 @@ def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
   if overrides:
     lines.append(f"\noverrides: {' '.join(overrides)}")
   return "\n".join(lines)
+
+
+def run_sweep(sweep: ml_collections.ConfigDict, workdir: str, get_config,
+              make_dataset, make_heldout=None,
+              log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+  """Runs every (sweep.configs entry, seed) of a sweep config
+  (experiments/configs/sweep.py) in WORKDIR/<config><tag>/seed<k>,
+  reading finished runs back; writes WORKDIR/summary<tag>.json and returns
+  its summary (see `summarize`). `get_config` is the get_config of
+  experiments/configs/<sweep.module>.py."""
+  rows = []
+  for arg in sweep.configs:
+    for seed in sweep.seeds:
+      config = get_config(arg)
+      config.seed, config.quiet = seed, True
+      apply_overrides(config, list(sweep.overrides))
+      name = (arg or sweep.module).replace(",", "_")
+      run_dir = os.path.join(workdir, name + sweep.tag, f"seed{seed}")
+      results = read_results(run_dir)
+      if results is None:
+        results = pipeline.train_and_evaluate(config, run_dir, make_dataset,
+                                              make_heldout=make_heldout)
+      rows.append(dict(results, config=name, tag=sweep.tag))
+      log(f"{name}{sweep.tag} seed {seed}: success "
+          f"{results['success_rate']:.3f} path_ratio "
+          f"{results['path_ratio']:.3f} total "
+          f"{results['timings_s']['total']:.1f}s")
+  summary = summarize(rows)
+  files.write_json(os.path.join(workdir, f"summary{sweep.tag}.json"),
+                   {"rows": rows, "summary": summary})
+  return summary

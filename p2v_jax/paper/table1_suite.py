@@ -1,24 +1,28 @@
-"""The Table 1 suite: every domain x observation x seed, the DQN sample-
+"""The Table 1 suite: every layout x observation x seed, the DQN sample-
 efficiency sweep and the planning-cost sweep, resumable, into one folder.
 
-  DIR/runs/<domain>_<obs>/seed<k>/      one pipeline run each (results.json)
+  DIR/runs/<layout>_<obs>/seed<k>/      one pipeline run each (results.json)
   DIR/runs/sample/open_room_state_n<R>/seed<k>/   Plan2Vec at R rollouts
   DIR/runs/dqn/<name>.json              one DQN run each
   DIR/table1.json, table1.md, sample_efficiency.json, planning_cost.json
   DIR/planning_cost_all.json, .md       planning cost under every edge cost
   DIR/figures/                          Fig. 4, Fig. 6 left / centre / right
 
-A finished piece (its results file exists) is read back, never recomputed,
-so a killed suite started again with the same command resumes. The data
-generator and the DQN trainer come in as callables: this package never
-imports mujoco.
+What to run comes from one config (experiments/configs/table1_suite.py).
+A finished piece (its results file exists) is read back, not recomputed,
+so a killed suite started again with the same command resumes; a finished
+cell (results.json, DQN json) records the commit and config it was made
+with, and one that differs from the current ones (or records none) is
+stale: `config.stale` says whether to stop ("error"), delete and rerun it
+("rerun") or reuse it knowingly ("reuse"). The data generator and the DQN
+trainer come in as callables: this package never imports mujoco.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 from typing import Any, Callable
@@ -30,26 +34,14 @@ from p2v_jax import pipeline
 from p2v_jax.eval import planning_cost
 from p2v_jax.paper import tables as table_lib
 
-# dqn_fn(domain, n_rollouts, seed, workdir, obs=...) -> {"success_rate", ...}
+# dqn_fn(layout, n_rollouts, seed, workdir, obs=..., **config.dqn_options)
+#   -> {"success_rate", ...}
 DqnFn = Callable[..., dict[str, Any]]
+STALE = ("error", "rerun", "reuse")
 
 
-@dataclasses.dataclass(frozen=True)
-class SuiteSpec:
-  domains: tuple[str, ...] = table_lib.DOMAINS
-  obs: tuple[str, ...] = ("state", "image")
-  seeds: tuple[int, ...] = (0, 1, 2)
-  smoke: bool = False
-  dqn: bool = True
-  sample_rollouts: tuple[int, ...] = (10, 30, 100, 300, 1000)
-  sample_seeds: tuple[int, ...] = (0, 1, 2)
-  cost_rollouts: tuple[int, ...] = (100, 1000, 10000)
-  cost_queries: int = 20
-  cost_candidates: int = 64
-  # planning_cost.json holds the first; planning_cost_all.json every one
-  cost_edges: tuple[str, ...] = ("unit", "score")
-  baselines: tuple[str, ...] = ("sptm_1step", "sptm_full", "vae", "random",
-                                "oracle")
+class StaleCellError(ValueError):
+  """A finished cell was made by another commit or config."""
 
 
 def _log(msg: str) -> None:
@@ -64,17 +56,56 @@ def _read_json(path: str):
 
 
 class Suite:
-  """Runs the pieces of a SuiteSpec into `workdir` (see module docstring)."""
+  """Runs the pieces of a suite config into `workdir` (module docstring).
 
-  def __init__(self, spec: SuiteSpec, workdir: str, get_config,
-               make_dataset, make_heldout, dqn_fn: DqnFn | None):
+  Args:
+    spec: the suite's config (experiments/configs/table1_suite.py).
+    workdir: the output folder.
+    get_config: "<layout>_<obs>[,smoke]" -> a pipeline config.
+    make_dataset, make_heldout: the pipeline's dataset factories.
+    dqn_fn: the DQN baseline run (DqnFn), or None to skip DQN.
+  """
+
+  def __init__(self, spec, workdir: str, get_config, make_dataset,
+               make_heldout, dqn_fn: DqnFn | None):
+    if spec.stale not in STALE:
+      raise ValueError(f"config.stale must be one of {STALE}, got "
+                       f"{spec.stale!r}")
     self.spec, self.workdir = spec, workdir
     self.get_config, self.make_dataset = get_config, make_dataset
     self.make_heldout, self.dqn_fn = make_heldout, dqn_fn
     self.start = time.perf_counter()
+    self.commit = files.git_commit()["commit"]
+    self.fresh = set()  # results files this suite wrote (never stale)
 
-  def config(self, domain: str, obs: str, seed: int, n_rollouts=None):
-    config = self.get_config(f"{domain}_{obs}" +
+  def reusable(self, found: dict[str, Any], path: str, config,
+               folders: tuple[str, ...]) -> bool:
+    """Whether the finished cell `found` (read from `path`) made with
+    `config` may be reused; under stale="rerun" a stale one's `path` and
+    `folders` are deleted first and False is returned."""
+    if path in self.fresh:
+      return True
+    differs = files.provenance_differences(found, config, self.commit)
+    if not differs:
+      return True
+    what = "; ".join(differs)
+    if self.spec.stale == "reuse":
+      _log(f"{path}: reusing a stale cell ({what})")
+      return True
+    if self.spec.stale == "error":
+      raise StaleCellError(
+          f"{path}: stale cell ({what}); delete it, or set "
+          f"--config.stale=rerun to recompute or --config.stale=reuse to "
+          f"keep it")
+    _log(f"{path}: stale cell ({what}), deleted to run again")
+    for folder in folders:
+      shutil.rmtree(folder, ignore_errors=True)
+    if os.path.exists(path):
+      os.unlink(path)
+    return False
+
+  def config(self, layout: str, obs: str, seed: int, n_rollouts=None):
+    config = self.get_config(f"{layout}_{obs}" +
                              (",smoke" if self.spec.smoke else ""))
     config.seed, config.quiet, config.figures = seed, True, True
     config.eval.baselines = tuple(self.spec.baselines)
@@ -83,14 +114,16 @@ class Suite:
     return config
 
   def pipeline_run(self, config, workdir: str, label: str) -> dict[str, Any]:
-    done = _read_json(os.path.join(workdir, "results.json"))
-    if done is not None:
+    path = os.path.join(workdir, "results.json")
+    done = _read_json(path)
+    if done is not None and self.reusable(done, path, config, (workdir,)):
       _log(f"{label}: done before (success {done['success_rate']:.3f})")
       return done
     t0 = time.perf_counter()
     _log(f"{label}: running ...")
     results = pipeline.train_and_evaluate(config, workdir, self.make_dataset,
                                           make_heldout=self.make_heldout)
+    self.fresh.add(path)
     _log(f"{label}: success {results['success_rate']:.3f} in "
          f"{time.perf_counter() - t0:.0f}s (suite "
          f"{time.perf_counter() - self.start:.0f}s)")
@@ -98,7 +131,7 @@ class Suite:
 
   def main_cells(self) -> list[dict[str, Any]]:
     s = self.spec
-    todo = [(d, o, k) for d in s.domains for o in s.obs for k in s.seeds]
+    todo = [(d, o, k) for d in s.layouts for o in s.obs for k in s.seeds]
     out = []
     for i, (d, o, k) in enumerate(todo):
       out.append(self.pipeline_run(
@@ -107,33 +140,37 @@ class Suite:
           f"cell {i + 1}/{len(todo)} {d} {o} seed {k}"))
     return out
 
-  def dqn_run(self, domain: str, n_rollouts: int, seed: int,
+  def dqn_run(self, layout: str, n_rollouts: int, seed: int,
               obs: str = "state") -> dict:
-    name = (f"{domain}_n{n_rollouts}_seed{seed}" if obs == "state" else
-            f"{domain}_{obs}_n{n_rollouts}_seed{seed}")
+    name = (f"{layout}_n{n_rollouts}_seed{seed}" if obs == "state" else
+            f"{layout}_{obs}_n{n_rollouts}_seed{seed}")
     path = os.path.join(self.workdir, "runs", "dqn", name + ".json")
+    folder = os.path.join(self.workdir, "runs", "dqn", name)
+    options = dict(self.spec.dqn_options)
+    config = dict(layout=layout, n_rollouts=n_rollouts, seed=seed, obs=obs,
+                  **options)
     done = _read_json(path)
-    if done is not None:
+    if done is not None and self.reusable(done, path, config, (folder,)):
       return done
     t0 = time.perf_counter()
     _log(f"dqn {name}: running ...")
-    row = self.dqn_fn(domain, n_rollouts, seed,
-                      os.path.join(self.workdir, "runs", "dqn", name),
-                      obs=obs)
-    row = dict(row, domain=domain, n_rollouts=n_rollouts, seed=seed,
-               obs=obs, seconds=round(time.perf_counter() - t0, 1))
+    row = self.dqn_fn(layout, n_rollouts, seed, folder, obs=obs, **options)
+    row = dict(row, domain=layout, n_rollouts=n_rollouts, seed=seed,
+               obs=obs, seconds=round(time.perf_counter() - t0, 1),
+               **files.provenance(config))
     os.makedirs(os.path.dirname(path), exist_ok=True)
     table_lib.dump(path, row)
+    self.fresh.add(path)
     _log(f"dqn {name}: success {row['success_rate']:.3f}")
     return row
 
   def dqn_cells(self) -> list[dict[str, Any]]:
-    """DQN with as many env steps as the dataset has frames, per (domain,
+    """DQN with as many env steps as the dataset has frames, per (layout,
     obs): on images it sees the local metric's conv features."""
     if not (self.spec.dqn and self.dqn_fn):
       return []
     out = []
-    for d in self.spec.domains:
+    for d in self.spec.layouts:
       for o in self.spec.obs:
         n = self.config(d, o, 0).data.n_rollouts
         for k in self.spec.seeds:
@@ -152,7 +189,7 @@ class Suite:
         folder = os.path.join(self.workdir, "runs", "sample",
                               f"open_room_state_n{n}", f"seed{k}")
         if (n == self.config("open_room", "state", k).data.n_rollouts
-            and k in s.seeds and "open_room" in s.domains):
+            and k in s.seeds and "open_room" in s.layouts):
           # the main cell's run is this run
           folder = os.path.join(self.workdir, "runs", "open_room_state",
                                 f"seed{k}")
@@ -205,7 +242,7 @@ class Suite:
     from p2v_jax.plots import paper_figures as figs  # pylint: disable=import-outside-toplevel
     out = os.path.join(self.workdir, "figures")
     panels = []
-    for d in self.spec.domains:
+    for d in self.spec.layouts:
       folder = os.path.join(self.workdir, "runs", f"{d}_state",
                             f"seed{self.spec.seeds[0]}")
       vae_path = os.path.join(folder, "vae_embedding.npy")
