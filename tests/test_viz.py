@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from p2v_jax.plots import canvas
 from p2v_jax.plots import figures as viz
 
 WALLS = np.array([[[0.0, 0.05], [0.02, 0.18]],
@@ -132,7 +133,7 @@ def test_pca_recovers_plane():
   pos = _pos(100)
   rot = np.linalg.qr(np.random.default_rng(0).normal(size=(5, 5)))[0]
   emb = np.concatenate([pos, np.zeros((100, 3))], axis=1) @ rot
-  proj, explained = viz._pca2(emb, pos)
+  proj, explained = canvas.pca2(emb, pos)
   assert proj.shape == (100, 2)
   np.testing.assert_allclose(explained.sum(), 1.0, atol=1e-9)
   # Projection is pos up to a rotation: pairwise distances are preserved.
@@ -166,7 +167,7 @@ def test_failed_render_leaves_no_temp(tmp_path, monkeypatch):
   def boom(*args, **kwargs):
     raise RuntimeError('render failed')
 
-  monkeypatch.setattr(viz.Figure, 'savefig', boom)
+  monkeypatch.setattr(canvas.Figure, 'savefig', boom)
   with pytest.raises(RuntimeError):
     viz.plot_value_map(tmp_path / 'v.png', _pos(10), np.zeros(10),
                        np.zeros(2))

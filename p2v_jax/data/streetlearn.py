@@ -35,9 +35,11 @@ import numpy as np
 
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 # re-exported: the layouts were part of this module's interface
+from p2v_jax.data.streetlearn_convert import (  # noqa: F401  pylint: disable=unused-import
+    convert_to_plain, staged_folder, write_panoramas_csv)
 from p2v_jax.data.streetlearn_files import (  # noqa: F401  pylint: disable=unused-import
-    CSV_COLUMNS, IMAGE_SIZE, TRAJ_COLUMNS, Source, convert_to_plain,
-    decode_panorama, open_source, staged_folder, write_panoramas_csv)
+    CSV_COLUMNS, IMAGE_SIZE, TRAJ_COLUMNS, Source, decode_panorama,
+    open_source)
 
 LAT_CORRECTION = 1.0 / 0.74
 DEFAULT_RADIUS_DEG = 2.5e-4

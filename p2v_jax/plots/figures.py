@@ -1,32 +1,15 @@
-"""Figures for Plan2Vec experiments (paper Figs. 3a, 3c, 4 and 5).
+"""Figures for Plan2Vec experiments (paper Figs. 3a, 3c, 4, 5, 8 and 9).
 
-Everything here is plain numpy + matplotlib; no JAX. Figures are built as
-`matplotlib.figure.Figure` objects and rendered with the Agg canvas, never
-through pyplot's global state, so the module works headless and from worker
-threads. Every file is written atomically: rendered to a temporary file in
-the destination folder, then moved onto the final path with `os.replace`.
-
-Navigation domains live in the arena interior [-ARENA_HALF, ARENA_HALF]^2.
-Walls are given as a float array [W, 2, 2] whose rows are
-(center_xy, half_size_xy); `None` or an empty [0, 2, 2] array means no walls.
-Positions `pos` [N, 2] are ground truth used for plotting only.
+Each `plot_*` writes one PNG atomically; inputs are numpy arrays, positions
+`pos` [N, 2] are ground truth for plotting only (see plots/canvas.py for the
+arena, walls and canvas conventions). No JAX, no pyplot.
 """
 
-import os
-
-
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
-from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
 
-from p2v_jax import files
-
-ARENA_HALF = 0.28
-DPI = 110
-FIGSIZE = (5.0, 5.0)
+from p2v_jax.plots import canvas
 
 _HEXBIN_MIN_POINTS = 20000  # unlabelled metric plots switch to hexbin here
 _MAX_SCATTER_POINTS = 50000  # labelled metric plots subsample above this
@@ -34,188 +17,8 @@ _LABEL_NAMES = {0: 'same (0)', 1: 'near (1)', 2: 'far (2)'}
 _LABEL_COLORS = {0: 'tab:green', 1: 'tab:red', 2: 'tab:blue'}
 _TRAJ_COLOR = 'tab:blue'
 _CROSS_COLOR = 'tab:red'
-_WALL_COLOR = '0.55'
 
 
-# --------------------------------------------------------------------------
-# Helpers.
-# --------------------------------------------------------------------------
-
-
-def _new_figure(figsize=FIGSIZE):
-  """Creates a pyplot-free figure bound to an Agg canvas.
-
-  Args:
-    figsize: (width, height) in inches.
-
-  Returns:
-    A `Figure` with a `FigureCanvasAgg` attached.
-  """
-  fig = Figure(figsize=figsize, dpi=DPI, layout='constrained')
-  FigureCanvasAgg(fig)
-  return fig
-
-
-def _save(fig, path):
-  """Writes `fig` as a PNG to `path` atomically.
-
-  The parent folder is created if needed. The image is rendered into a
-  temporary file in the same folder and then moved onto `path`, so readers
-  never see a half-written file and failures leave no debris behind.
-
-  Args:
-    fig: The figure to render.
-    path: Destination file path (str or os.PathLike).
-
-  Returns:
-    The destination path as a str.
-  """
-  path = os.fspath(path)
-  with files.atomic_write(path, 'wb') as f:
-    fig.savefig(f, format='png', dpi=DPI)
-  return path
-
-
-def _as_walls(walls):
-  """Validates walls and returns them as float [W, 2, 2] (W may be 0).
-
-  Args:
-    walls: None or array-like [W, 2, 2] of (center_xy, half_size_xy) rows.
-
-  Returns:
-    float64 [W, 2, 2].
-  """
-  if walls is None:
-    return np.zeros((0, 2, 2))
-  walls = np.asarray(walls, dtype=np.float64)
-  if walls.size == 0:
-    return np.zeros((0, 2, 2))
-  if walls.ndim != 3 or walls.shape[1:] != (2, 2):
-    raise ValueError(f'walls must have shape [W, 2, 2], got {walls.shape}')
-  return walls
-
-
-def _as_pos(pos, name='pos'):
-  """Validates positions and returns them as float [N, 2].
-
-  Args:
-    pos: array-like [N, 2].
-    name: Argument name for error messages.
-
-  Returns:
-    float64 [N, 2].
-  """
-  pos = np.asarray(pos, dtype=np.float64)
-  if pos.ndim != 2 or pos.shape[1] != 2:
-    raise ValueError(f'{name} must have shape [N, 2], got {pos.shape}')
-  return pos
-
-
-def _draw_arena(ax, walls):
-  """Draws the arena border and walls, and frames the axes on the arena.
-
-  Args:
-    ax: Matplotlib axes.
-    walls: None or float [W, 2, 2] of (center_xy, half_size_xy) rows.
-  """
-  h = ARENA_HALF
-  ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False,
-                         edgecolor='black', linewidth=1.5, zorder=1))
-  for center, half in _as_walls(walls):
-    ax.add_patch(Rectangle(tuple(center - half), 2 * half[0], 2 * half[1],
-                           facecolor=_WALL_COLOR, edgecolor='0.35',
-                           linewidth=0.8, zorder=1.5))
-  margin = 0.06 * h
-  ax.set_xlim(-h - margin, h + margin)
-  ax.set_ylim(-h - margin, h + margin)
-  ax.set_aspect('equal')
-  ax.set_xlabel('x position')
-  ax.set_ylabel('y position')
-
-
-def _binned_median(x, y, n_bins=25):
-  """Median of `y` in equal-width bins of `x`.
-
-  Args:
-    x: float [M].
-    y: float [M].
-    n_bins: Number of bins over [min(x), max(x)].
-
-  Returns:
-    (centers, medians), each float [B] with B <= n_bins; empty bins are
-    dropped.
-  """
-  if x.size == 0:
-    return np.zeros(0), np.zeros(0)
-  lo, hi = float(x.min()), float(x.max())
-  if hi <= lo:
-    return np.array([lo]), np.array([float(np.median(y))])
-  edges = np.linspace(lo, hi, n_bins + 1)
-  which = np.clip(np.digitize(x, edges) - 1, 0, n_bins - 1)
-  centers, medians = [], []
-  for b in range(n_bins):
-    sel = which == b
-    if np.any(sel):
-      centers.append(0.5 * (edges[b] + edges[b + 1]))
-      medians.append(float(np.median(y[sel])))
-  return np.asarray(centers), np.asarray(medians)
-
-
-def _position_colors(pos):
-  """A 2-D colour map of position: RGB from normalised (x, y).
-
-  Corners map to blue (low x, low y), magenta (high x, low y), green-cyan
-  (low x, high y) and yellow (high x, high y).
-
-  Args:
-    pos: float [N, 2].
-
-  Returns:
-    float [N, 3] RGB in [0, 1].
-  """
-  lo = pos.min(axis=0) if len(pos) else np.zeros(2)
-  span = (pos.max(axis=0) - lo) if len(pos) else np.ones(2)
-  span = np.where(span > 0, span, 1.0)
-  n = np.clip((pos - lo) / span, 0.0, 1.0)
-  xn, yn = n[:, 0], n[:, 1]
-  return np.stack([xn, yn, 1.0 - 0.5 * (xn + yn)], axis=1)
-
-
-def _pca2(embedding, pos):
-  """Projects an embedding on its first two principal components.
-
-  Signs are fixed so that PC1 correlates non-negatively with x and PC2 with
-  y, which makes the projection easier to compare with the arena layout.
-
-  Args:
-    embedding: float [N, d], d >= 1.
-    pos: float [N, 2], only used to fix the signs.
-
-  Returns:
-    (proj, explained): proj float [N, 2] (second column zero if d == 1 or
-    the data has rank < 2), explained float [2] fraction of variance.
-  """
-  n = embedding.shape[0]
-  proj = np.zeros((n, 2))
-  explained = np.zeros(2)
-  if n == 0:
-    return proj, explained
-  centered = embedding - embedding.mean(axis=0, keepdims=True)
-  if embedding.shape[1] == 1:
-    proj[:, 0] = centered[:, 0]
-    explained[0] = 1.0 if np.any(centered) else 0.0
-  else:
-    _, s, vt = np.linalg.svd(centered, full_matrices=False)
-    k = min(2, vt.shape[0])
-    proj[:, :k] = centered @ vt[:k].T
-    total = float(np.sum(s ** 2))
-    if total > 0:
-      explained[:k] = s[:k] ** 2 / total
-  for j in range(2):
-    c = pos[:, j] - pos[:, j].mean()
-    if float(np.dot(proj[:, j], c)) < 0:
-      proj[:, j] = -proj[:, j]
-  return proj, explained
 
 
 # --------------------------------------------------------------------------
@@ -258,7 +61,7 @@ def plot_local_metric_vs_distance(path, true_distance, score, threshold=None,
     lab = lab[ok]
   m = d.size
 
-  fig = _new_figure()
+  fig = canvas.new_figure()
   ax = fig.add_subplot()
   if lab is not None:
     idx = np.arange(m)
@@ -279,7 +82,7 @@ def plot_local_metric_vs_distance(path, true_distance, score, threshold=None,
     ax.scatter(d, s, s=4, alpha=0.3, linewidths=0, color='tab:blue',
                label=f'pairs, n={m}', rasterized=True)
 
-  centers, medians = _binned_median(d, s)
+  centers, medians = canvas.binned_median(d, s)
   if centers.size:
     ax.plot(centers, medians, color='black', linewidth=2,
             label='binned median score')
@@ -294,7 +97,7 @@ def plot_local_metric_vs_distance(path, true_distance, score, threshold=None,
     legend = ax.legend(loc='lower right', fontsize=8, markerscale=3)
     for handle in legend.legend_handles:
       handle.set_alpha(1.0)
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_graph(path, pos, src, dst, cross_trajectory, walls=None,
@@ -321,7 +124,7 @@ def plot_graph(path, pos, src, dst, cross_trajectory, walls=None,
   Returns:
     The path written, as a str.
   """
-  pos = _as_pos(pos)
+  pos = canvas.as_pos(pos)
   src = np.asarray(src).reshape(-1).astype(np.int64)
   dst = np.asarray(dst).reshape(-1).astype(np.int64)
   cross = np.asarray(cross_trajectory).reshape(-1).astype(bool)
@@ -338,9 +141,9 @@ def plot_graph(path, pos, src, dst, cross_trajectory, walls=None,
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(n_edges, max(int(max_edges), 0), replace=False))
 
-  fig = _new_figure()
+  fig = canvas.new_figure()
   ax = fig.add_subplot()
-  _draw_arena(ax, walls)
+  canvas.draw_arena(ax, walls)
   ax.scatter(pos[:, 0], pos[:, 1], s=1.5, color='0.2', linewidths=0,
              zorder=2, rasterized=True)
   segments = np.stack([pos[src[idx]], pos[dst[idx]]], axis=1)  # [e, 2, 2]
@@ -361,7 +164,7 @@ def plot_graph(path, pos, src, dst, cross_trajectory, walls=None,
   if subsampled:
     title += f'\n(showing a random {idx.size} of {n_edges} edges)'
   ax.set_title(title)
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_value_map(path, pos, value, goal_pos, walls=None, title=None):
@@ -382,7 +185,7 @@ def plot_value_map(path, pos, value, goal_pos, walls=None, title=None):
   Returns:
     The path written, as a str.
   """
-  pos = _as_pos(pos)
+  pos = canvas.as_pos(pos)
   value = np.asarray(value, dtype=np.float64).reshape(-1)
   if value.shape[0] != pos.shape[0]:
     raise ValueError(f'value {value.shape} does not match pos {pos.shape}')
@@ -390,9 +193,9 @@ def plot_value_map(path, pos, value, goal_pos, walls=None, title=None):
   if goal.shape != (2,):
     raise ValueError(f'goal_pos must have shape [2], got {goal.shape}')
 
-  fig = _new_figure()
+  fig = canvas.new_figure()
   ax = fig.add_subplot()
-  _draw_arena(ax, walls)
+  canvas.draw_arena(ax, walls)
   ok = np.isfinite(value)
   if np.any(~ok):
     ax.scatter(pos[~ok, 0], pos[~ok, 1], s=6, marker='x', color='0.6',
@@ -408,7 +211,7 @@ def plot_value_map(path, pos, value, goal_pos, walls=None, title=None):
   fig.legend(*ax.get_legend_handles_labels(), loc='outside lower center',
              ncol=2, fontsize=8)
   ax.set_title(title if title is not None else 'Learned cost-to-go to goal')
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_embedding(path, embedding, pos, walls=None):
@@ -428,19 +231,19 @@ def plot_embedding(path, embedding, pos, walls=None):
   Returns:
     The path written, as a str.
   """
-  pos = _as_pos(pos)
+  pos = canvas.as_pos(pos)
   emb = np.asarray(embedding, dtype=np.float64)
   if emb.ndim == 1:
     emb = emb[:, None]
   if emb.ndim != 2 or emb.shape[0] != pos.shape[0] or emb.shape[1] < 1:
     raise ValueError(f'embedding must have shape [N, d] with N = '
                      f'{pos.shape[0]}, got {emb.shape}')
-  colors = _position_colors(pos)
-  proj, explained = _pca2(emb, pos)
+  colors = canvas.position_colors(pos)
+  proj, explained = canvas.pca2(emb, pos)
 
-  fig = _new_figure(figsize=(10.0, 5.0))
+  fig = canvas.new_figure(figsize=(10.0, 5.0))
   ax_pos, ax_emb = fig.subplots(1, 2)
-  _draw_arena(ax_pos, walls)
+  canvas.draw_arena(ax_pos, walls)
   ax_pos.scatter(pos[:, 0], pos[:, 1], c=colors, s=6, linewidths=0,
                  zorder=2, rasterized=True)
   ax_pos.set_title('Dataset positions (colour = position)')
@@ -458,7 +261,7 @@ def plot_embedding(path, embedding, pos, walls=None):
     ax_emb.set_xlabel(f'PC 1 ({100 * explained[0]:.0f}% of variance)')
     ax_emb.set_ylabel(f'PC 2 ({100 * explained[1]:.0f}% of variance)')
   ax_emb.grid(True, alpha=0.3)
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_plans(path, pos, paths, goals, successes, walls=None):
@@ -479,7 +282,7 @@ def plot_plans(path, pos, paths, goals, successes, walls=None):
   Returns:
     The path written, as a str.
   """
-  pos = _as_pos(pos)
+  pos = canvas.as_pos(pos)
   goals = np.asarray(goals).reshape(-1).astype(np.int64)
   successes = np.asarray(successes).reshape(-1).astype(bool)
   n_plans = len(paths)
@@ -487,9 +290,9 @@ def plot_plans(path, pos, paths, goals, successes, walls=None):
     raise ValueError(f'{n_plans} paths but goals {goals.shape} and '
                      f'successes {successes.shape}')
 
-  fig = _new_figure()
+  fig = canvas.new_figure()
   ax = fig.add_subplot()
-  _draw_arena(ax, walls)
+  canvas.draw_arena(ax, walls)
   ax.scatter(pos[:, 0], pos[:, 1], s=1, color='0.8', linewidths=0, zorder=2,
              rasterized=True)
   for plan, goal, ok in zip(paths, goals, successes):
@@ -515,7 +318,7 @@ def plot_plans(path, pos, paths, goals, successes, walls=None):
   ]
   fig.legend(handles=handles, loc='outside lower center', ncol=4, fontsize=8)
   ax.set_title(f'Greedy plans: {n_ok} of {n_plans} reached the goal')
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_frame_neighbors(path, obs, queries, neighbors, scores, labels=None):
@@ -532,7 +335,7 @@ def plot_frame_neighbors(path, obs, queries, neighbors, scores, labels=None):
   queries = np.asarray(queries)
   neighbors = np.asarray(neighbors)
   s, k = neighbors.shape
-  fig = _new_figure(figsize=(1.3 * (k + 1), 1.45 * s))
+  fig = canvas.new_figure(figsize=(1.3 * (k + 1), 1.45 * s))
   for r in range(s):
     for c in range(k + 1):
       ax = fig.add_subplot(s, k + 1, r * (k + 1) + c + 1)
@@ -552,7 +355,7 @@ def plot_frame_neighbors(path, obs, queries, neighbors, scores, labels=None):
         ax.set_title(f'f={scores[r, c - 1]:.2f}', fontsize=7)
   fig.suptitle('sample frames (red) and their graph neighbours, '
                'local-metric score above each', fontsize=9)
-  return _save(fig, path)
+  return canvas.save(fig, path)
 
 
 def plot_vae_samples(path, frames, recons, samples):
@@ -561,7 +364,7 @@ def plot_vae_samples(path, frames, recons, samples):
   rows = (("input", frames), ("reconstruction", recons), ("prior sample",
                                                           samples))
   k = max(len(frames), len(samples))
-  fig = _new_figure(figsize=(1.2 * k, 3.9))
+  fig = canvas.new_figure(figsize=(1.2 * k, 3.9))
   axes = fig.subplots(3, k, squeeze=False)
   for r, (label, images) in enumerate(rows):
     for c in range(k):
@@ -571,13 +374,13 @@ def plot_vae_samples(path, frames, recons, samples):
         ax.imshow(np.asarray(images[c]).squeeze(), cmap="gray", vmin=0,
                   vmax=255)
     axes[r, 0].set_title(label, fontsize=8, loc="left")
-  _save(fig, path)
+  canvas.save(fig, path)
 
 
 def plot_neighbor_histogram(path, same_counts, other_counts, threshold=None):
   """Paper Fig. 8: neighbours per node, from the node's own trajectory and
   from other trajectories (int [N] each)."""
-  fig = _new_figure(figsize=(5.5, 3.4))
+  fig = canvas.new_figure(figsize=(5.5, 3.4))
   ax = fig.subplots()
   top = int(max(np.max(same_counts, initial=0),
                 np.max(other_counts, initial=0))) + 2
@@ -591,14 +394,14 @@ def plot_neighbor_histogram(path, same_counts, other_counts, threshold=None):
     title += f' (threshold {threshold:g})'
   ax.set_title(title, fontsize=9)
   ax.legend(fontsize=8)
-  _save(fig, path)
+  canvas.save(fig, path)
 
 
 def plot_plan_strip(path, frames, above, below, title=None):
   """Paper Fig. 9: the frames of a plan in a row (uint8 [K, H, W]), a label
   above each (trajectory / step) and one below (local-metric score)."""
   k = len(frames)
-  fig = _new_figure(figsize=(1.25 * k, 1.9))
+  fig = canvas.new_figure(figsize=(1.25 * k, 1.9))
   axes = fig.subplots(1, k, squeeze=False)[0]
   for ax, frame, top, bottom in zip(axes, frames, above, below):
     ax.imshow(np.asarray(frame).squeeze(), cmap='gray', vmin=0, vmax=255)
@@ -608,4 +411,4 @@ def plot_plan_strip(path, frames, above, below, title=None):
     ax.set_xlabel(bottom, fontsize=7)
   if title:
     fig.suptitle(title, fontsize=9)
-  _save(fig, path)
+  canvas.save(fig, path)

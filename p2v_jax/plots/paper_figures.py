@@ -10,11 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from p2v_jax.plots import figures as viz
-
-# pyplot-free figures, written atomically (see viz)
-_new_figure = viz._new_figure  # pylint: disable=protected-access
-_save = viz._save  # pylint: disable=protected-access
+from p2v_jax.plots import canvas
 
 
 def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
@@ -24,13 +20,13 @@ def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
 
   panels: [{"domain", "pos" [N,2], "vae" [N,2+], "plan2vec" [N,D]}].
   """
-  fig = _new_figure(figsize=(3.2 * len(panels), 6.4))
+  fig = canvas.new_figure(figsize=(3.2 * len(panels), 6.4))
   axes = fig.subplots(2, len(panels), squeeze=False)
   for col, p in enumerate(panels):
-    colors = viz._position_colors(p["pos"])  # pylint: disable=protected-access
+    colors = canvas.position_colors(p["pos"])
     for row, key in enumerate(("vae", "plan2vec")):
       emb = np.asarray(p[key], np.float64)
-      xy = emb[:, :2] if emb.shape[1] == 2 else viz._pca2(  # pylint: disable=protected-access
+      xy = emb[:, :2] if emb.shape[1] == 2 else canvas.pca2(
           emb, p["pos"])[0]
       ax = axes[row, col]
       ax.scatter(xy[:, 0], xy[:, 1], c=colors, s=2, linewidths=0)
@@ -39,13 +35,13 @@ def embeddings_vae_vs_plan2vec(path: str, panels: list[dict[str, Any]]
       ax.set_title(f"{p['domain']}: {'VAE latent' if key == 'vae' else 'Plan2Vec'}")
   fig.suptitle("Learned embeddings, coloured by true position "
                "(VAE top, Plan2Vec bottom)")
-  _save(fig, path)
+  canvas.save(fig, path)
 
 
 def success_vs_plan_length(path: str, by_length: dict[str, list[dict]],
                            title: str) -> None:
   """Fig. 6 left: success rate against the optimal plan length (hops)."""
-  fig = _new_figure(figsize=(5, 3.6))
+  fig = canvas.new_figure(figsize=(5, 3.6))
   ax = fig.subplots()
   for name, rows in by_length.items():
     mid = [np.sqrt(max(r["min_hops"], 1) * r["max_hops"]) for r in rows]
@@ -56,13 +52,13 @@ def success_vs_plan_length(path: str, by_length: dict[str, list[dict]],
   ax.set_ylim(-0.02, 1.02)
   ax.set_title(title)
   ax.legend(fontsize=8)
-  _save(fig, path)
+  canvas.save(fig, path)
 
 
 def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
   """Fig. 6 centre: success against the amount of experience: Plan2Vec's
   passive frames vs DQN's environment steps (mean and range over seeds)."""
-  fig = _new_figure(figsize=(5, 3.6))
+  fig = canvas.new_figure(figsize=(5, 3.6))
   ax = fig.subplots()
   for method in sorted({r["method"] for r in rows}):
     sizes = sorted({r["frames"] for r in rows if r["method"] == method})
@@ -78,14 +74,14 @@ def sample_efficiency(path: str, rows: list[dict[str, Any]]) -> None:
   ax.set_ylim(-0.02, 1.02)
   ax.legend(fontsize=8)
   ax.set_title("sample efficiency, open_room state")
-  _save(fig, path)
+  canvas.save(fig, path)
 
 
 def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
   """Fig. 6 right: nodes expanded and seconds per query against graph
   size (log-log), and on the largest graph A*'s expansions against its
   path length over Dijkstra's for each heuristic scale tried."""
-  fig = _new_figure(figsize=(13, 3.6))
+  fig = canvas.new_figure(figsize=(13, 3.6))
   axes = fig.subplots(1, 3)
   for method in ("plan2vec_greedy", "astar_phi", "dijkstra"):
     sel = sorted((r for r in rows if r["method"] == method),
@@ -126,4 +122,4 @@ def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
     ax.set_title(f"{big['nodes']} nodes, {big.get('edge_cost', '')} edge "
                  "costs", fontsize=8)
     ax.legend(fontsize=8)
-  _save(fig, path)
+  canvas.save(fig, path)
