@@ -1,4 +1,5 @@
-"""Tests of p2v_jax.paper.stage_timings and the experiments.benchmark binary."""
+"""Tests of the benchmark entries (p2v_jax.paper.*_timings, timing_suite) and
+of the experiments.benchmark binary."""
 
 import json
 import math
@@ -11,10 +12,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from p2v_jax.data import sources as common
+import scipy.sparse
+import scipy.sparse.csgraph
+
+from experiments.configs import benchmark as benchmark_config
 from experiments.configs import nav
-from p2v_jax.paper import stage_timings as benchmark
+from p2v_jax.data import sources as common
 from p2v_jax.data.dataset import TrajectoryDataset
+from p2v_jax.eval import planning_cost
+from p2v_jax.paper import graph_timings
+from p2v_jax.paper import image_timings
+from p2v_jax.paper import stage_timings
+from p2v_jax.paper import timing_suite as benchmark
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMOKE_N = 500
@@ -23,9 +32,16 @@ POSITIVE = ("achieved_gflops", "steps_per_s", "pairs_per_s", "queries_per_s",
             "seconds_per_query", "first_call_s", "steady_s",
             "greedy_speedup_vs_dijkstra", "fraction_of_matmul",
             "images_per_s", "render_s", "seconds", "flops_per_call",
-            "flops_per_step", "encoder_flops_per_image")
+            "flops_per_step", "encoder_flops_per_image", "nodes_per_s",
+            "rerank_seconds", "symmetrize_seconds", "from_neighbors_seconds")
 ALL_NAMES = (benchmark.REQUIRED_NAMES + benchmark.GRAPH_NAMES
              + benchmark.IMAGE_NAMES)
+
+
+def smoke_settings(n=SMOKE_N):
+  settings = benchmark_config.get_config("smoke")
+  settings.n = n
+  return settings
 
 
 def _image_data_config(settings):
@@ -37,7 +53,7 @@ def _image_data_config(settings):
 
 @pytest.fixture(scope="module")
 def entries():
-  settings = benchmark.smoke_settings(n=SMOKE_N)
+  settings = smoke_settings()
   dataset = common.make_dataset(common.nav_data_config(
       settings.layout, SMOKE_N // 10, settings.seed))
   image_dataset = common.make_dataset(_image_data_config(settings))
@@ -91,6 +107,100 @@ def test_required_fields(entries):
       / greedy["seconds_per_query"])
 
 
+def test_graph_build_fields(entries):
+  build = _by_name(entries)["graph_build"]
+  assert (build["n"], build["num_candidates"], build["num_neighbors"]) == (
+      SMOKE_N, 64, 128)
+  assert build["seconds"] == pytest.approx(
+      build["rerank_seconds"] + build["symmetrize_seconds"]
+      + build["from_neighbors_seconds"])
+  assert build["nodes_per_s"] == pytest.approx(SMOKE_N / build["seconds"])
+  assert build["edges"] > 2 * SMOKE_N
+
+
+def test_synthetic_candidates_look_like_real_ones():
+  cand, scores, forced = graph_timings.synthetic_candidates(200, 16, 1.0, 3)
+  assert cand.shape == scores.shape == (200, 16) and forced.shape == (200, 2)
+  assert all(len(set(row)) == 16 for row in cand.tolist())  # distinct
+  assert not np.any(cand == np.arange(200)[:, None])  # no self
+  assert 0.0 <= scores.min() and scores.max() < 2.0
+  np.testing.assert_array_equal(forced[:3], [[-1, 1], [0, 2], [1, 3]])
+  np.testing.assert_array_equal(forced[9:11], [[8, -1], [-1, 11]])
+
+
+def test_run_only_and_its_errors():
+  settings = smoke_settings(n=300)
+  entries = benchmark.run_only(settings, ["graph_build"])
+  assert [e["name"] for e in entries] == ["graph_build"]
+  assert entries[0]["n"] == 300
+  settings.graph_n = 250
+  assert benchmark.run_only(settings, ["graph_build"])[0]["n"] == 250
+  with pytest.raises(ValueError, match="alone"):
+    benchmark.run_only(settings, ["plan2vec_update_state"])
+  with pytest.raises(ValueError, match="get_nav_config"):
+    benchmark.run_only(settings, ["planning_cost"])
+
+
+def test_config_args():
+  full, smoke = benchmark_config.get_config(""), benchmark_config.get_config(
+      "smoke")
+  assert (full.n, full.repeats, full.only) == (10000, 3, "")
+  assert (smoke.n, smoke.repeats) == (1000, 1)
+  assert full.cost_rollouts * 10 == 100000
+  with pytest.raises(ValueError, match="smoke"):
+    benchmark_config.get_config("tiny")
+
+
+def _random_graph(seed, n=300, degree=6):
+  rng = np.random.default_rng(seed)
+  src = np.repeat(np.arange(n), degree)
+  dst = rng.integers(0, n, n * degree)
+  cost = rng.choice([0.05, 0.5, 1.0, 3.0], n * degree)
+  mat = scipy.sparse.csr_matrix((cost, (src, dst)), shape=(n, n))
+  mat.sum_duplicates()
+  return rng, mat
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_early_dijkstra_matches_full_dijkstra(seed):
+  rng, mat = _random_graph(seed)
+  n = mat.shape[0]
+  max_edge = float(mat.data.max())
+  for _ in range(20):
+    start = int(rng.integers(n))
+    region = rng.choice(n, int(rng.integers(1, 4)), replace=False)
+    full = scipy.sparse.csgraph.dijkstra(mat, indices=start)
+    cost, calls = planning_cost.early_dijkstra(mat, start, region, max_edge)
+    assert cost == pytest.approx(full[region].min())
+    assert calls >= (0 if start in region else 1)
+  # unreachable: node n - 1 has no in-edges; a sink start reaches nothing
+  mat = mat.tolil()
+  mat[:, n - 1] = 0
+  mat[0, :] = 0
+  mat = mat.tocsr()
+  mat.eliminate_zeros()
+  assert planning_cost.early_dijkstra(mat, 1, np.array([n - 1]),
+                                      max_edge)[0] == np.inf
+  assert planning_cost.early_dijkstra(mat, 0, np.array([5]), max_edge) == (
+      np.inf, 0)
+  assert planning_cost.early_dijkstra(mat, 5, np.array([5]), max_edge) == (
+      0.0, 0)
+
+
+def test_markdown_reports_early_dijkstra():
+  base = dict(nodes=1000, edge_cost="unit", expanded_per_query=10.0,
+              seconds_per_query=1e-3, path_length=5.0, path_cost=5.0,
+              success_rate=1.0)
+  rows = [dict(base, method="plan2vec_greedy", speedup_vs_dijkstra_full=40.0,
+               speedup_vs_dijkstra_early=12.5),
+          dict(base, method="dijkstra", seconds_per_query_early_scipy=2e-3,
+               seconds_per_query_early_python=9e-3,
+               early_scipy_calls_per_query=4.0)]
+  text = planning_cost.markdown(rows)
+  assert "Dijkstra stopped at the goal region 2.00e-03 s/query" in text
+  assert "40x faster than the full scipy Dijkstra, 12.5x" in text
+
+
 def test_image_fields(entries):
   e = _by_name(entries)
   render = e["render_image"]
@@ -127,7 +237,7 @@ def test_image_fields(entries):
 
 
 def test_image_inputs_checked_before_running():
-  settings = benchmark.smoke_settings(n=SMOKE_N)
+  settings = smoke_settings()
   frames = TrajectoryDataset(
       obs=np.zeros((10, 64, 64), np.uint8),
       traj_id=np.zeros(10, np.int32), t=np.arange(10, dtype=np.int32))
@@ -146,7 +256,7 @@ def test_image_inputs_checked_before_running():
 
 
 def test_bench_render_from_a_caller_timing():
-  entry = benchmark.bench_render(dict(images=200, render_s=0.5, setup_s=0.1,
+  entry = image_timings.bench_render(dict(images=200, render_s=0.5, setup_s=0.1,
                                       wall_s=0.8, image_size=64))
   assert entry["name"] == "render_image"
   assert entry["images_per_s"] == pytest.approx(400.0)
@@ -162,7 +272,7 @@ def test_json_and_table(entries):
 
 def test_time_chunks_threads_state():
   chunk = jax.jit(lambda s, x: (s + x, {"m": s}))
-  first, steady, compile_s, state = benchmark.time_chunks(
+  first, steady, compile_s, state = stage_timings.time_chunks(
       chunk, jnp.zeros(()), (1.0,), repeats=3)
   assert float(state) == 4.0
   assert first > 0 and steady > 0 and compile_s >= 0
@@ -178,8 +288,9 @@ def test_binary_writes_json_list(tmp_path):
              JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
              JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
   subprocess.run(
-      [sys.executable, "-m", "experiments.benchmark", "--smoke", "--nopipeline",
-       f"--n={SMOKE_N}", f"--out={out}"],
+      [sys.executable, "-m", "experiments.benchmark",
+       "--config=experiments/configs/benchmark.py:smoke",
+       "--config.pipeline=False", f"--config.n={SMOKE_N}", f"--out={out}"],
       cwd=REPO_ROOT, check=True, capture_output=True, timeout=120, env=env)
   result = json.loads(out.read_text())
   assert isinstance(result, list)
@@ -196,3 +307,12 @@ def test_binary_writes_json_list(tmp_path):
         value = by_name[name][key]
         assert math.isfinite(value) and value > 0, (name, key, value)
   assert os.listdir(tmp_path) == ["bench.json"]  # no temp file left
+  only = tmp_path / "only.json"
+  subprocess.run(
+      [sys.executable, "-m", "experiments.benchmark",
+       "--config=experiments/configs/benchmark.py:smoke",
+       "--config.only=graph_build", "--config.graph_n=300", f"--out={only}"],
+      cwd=REPO_ROOT, check=True, capture_output=True, timeout=120, env=env)
+  result = json.loads(only.read_text())
+  assert [e["name"] for e in result] == ["graph_build"]
+  assert result[0]["n"] == 300

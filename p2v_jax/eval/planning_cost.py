@@ -234,6 +234,65 @@ def _greedy_timings(graph, csr, emb, pos, pairs, timing_pairs, radius,
           f"horizon ({horizon} steps) / queries")}
 
 
+def early_dijkstra(mat, start: int, region_nodes: np.ndarray,
+                   max_edge: float) -> tuple[float, int]:
+  """Least cost from `start` to any of `region_nodes` by scipy's Dijkstra,
+  stopped early: (cost, scipy calls); cost inf when none is reachable.
+
+  scipy's Dijkstra cannot stop at a target, but with `limit=L` it settles
+  only the nodes within cost L of the source, and their costs are exact.
+  So it runs with L from the start's cheapest out-edge, doubled until a
+  region node is within L (no limit comes from the answer). The region is
+  unreachable once no new node came within 2L and L >= `max_edge` (the
+  largest edge cost): a node beyond 2L would have a path through (L, 2L].
+
+  Args:
+    mat: scipy CSR of the graph's edge costs [N, N].
+    region_nodes: int [R] nodes that count as arrival.
+    max_edge: the largest edge cost of `mat`.
+  """
+  lo, hi = mat.indptr[start], mat.indptr[start + 1]
+  if np.any(region_nodes == start):
+    return 0.0, 0
+  if lo == hi:
+    return float("inf"), 0
+  limit = float(mat.data[lo:hi].min()) or max_edge
+  reached, calls = -1, 0
+  while True:
+    dist = scipy.sparse.csgraph.dijkstra(mat, directed=True, indices=start,
+                                         limit=limit)
+    calls += 1
+    best = float(dist[region_nodes].min())
+    if np.isfinite(best):
+      return best, calls
+    now = int(np.isfinite(dist).sum())
+    if now == reached and limit >= 2 * max_edge:
+      return float("inf"), calls
+    reached, limit = now, 2 * limit
+
+
+def _dijkstra_timings(mat, pairs, regions, counted) -> dict[str, Any]:
+  """Seconds per query of scipy's Dijkstra from each start: over every
+  node, and stopped at the goal region (`early_dijkstra`); `counted`: the
+  graph_search.astar results (no heuristic) of the same queries."""
+  t0 = time.perf_counter()
+  for s in pairs[:, 0]:
+    scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
+  full = (time.perf_counter() - t0) / len(pairs)
+  nodes = [np.flatnonzero(r) for r in regions]
+  max_edge = float(mat.data.max(initial=0.0))
+  t0 = time.perf_counter()
+  early = [early_dijkstra(mat, int(s), r, max_edge)
+           for s, r in zip(pairs[:, 0], nodes)]
+  early_s = (time.perf_counter() - t0) / len(pairs)
+  cost = np.array([c for c, _ in early])
+  optimal = np.array([r.cost for r in counted])
+  return {"full": full, "early": early_s,
+          "calls": float(np.mean([k for _, k in early])),
+          "matches": bool(np.allclose(cost, optimal, rtol=1e-9, atol=1e-9)
+                          or np.array_equal(cost, optimal))}
+
+
 def _searches(csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
               path_tolerance, log):
   """Counted greedy / A* / Dijkstra on one costing of the graph."""
@@ -313,13 +372,11 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
     if greedy is None:  # greedy never reads costs: time it once
       greedy = _greedy_timings(graph, csr, emb, ds.pos, pairs, timing_pairs,
                                radius, horizon)
-    t0 = time.perf_counter()
-    for s in pairs[:, 0]:
-      scipy.sparse.csgraph.dijkstra(mat, indices=int(s))
-    scipy_seconds = (time.perf_counter() - t0) / queries
     results, seconds, astar_extra = _searches(
         csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
         path_tolerance, log)
+    dijkstra = _dijkstra_timings(mat, pairs, regions, results["dijkstra"])
+    scipy_seconds = dijkstra["full"]
     ok = {m: np.array([np.isfinite(r.cost) for r in results[m]])
           for m in METHODS}
     common = ok["plan2vec_greedy"] & ok["astar_phi"] & ok["dijkstra"]
@@ -344,6 +401,28 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
           "edges": int(mat.nnz), "graph_build_seconds": build_seconds}
     by["plan2vec_greedy"].update(greedy, timing_queries=timing_queries)
     by["astar_phi"].update(astar_extra)
+    early = {"scipy": dijkstra["early"], "python": seconds["dijkstra"]
+             / queries}  # the counted search stops at the region too
+    by["dijkstra"].update(
+        seconds_per_query_full_scipy=scipy_seconds,
+        seconds_per_query_early_scipy=early["scipy"],
+        seconds_per_query_early_python=early["python"],
+        early_scipy_calls_per_query=dijkstra["calls"],
+        early_scipy_cost_matches_counted=dijkstra["matches"],
+        early_note=(
+            "seconds_per_query (= _full_scipy): scipy Dijkstra from the "
+            "start over every node, prebuilt CSR; _early_scipy: scipy "
+            "Dijkstra stopped once a goal-region node is settled, its limit "
+            "doubled from the start's cheapest edge (planning_cost."
+            "early_dijkstra; never set from the answer); _early_python: "
+            "graph_search.astar without heuristic (heapq), which stops at "
+            "the region; all give costs, not paths"))
+    greedy_s = greedy["seconds_per_query"]
+    by["plan2vec_greedy"].update(
+        speedup_vs_dijkstra_full=scipy_seconds / greedy_s,
+        speedup_vs_dijkstra_early_scipy=early["scipy"] / greedy_s,
+        speedup_vs_dijkstra_early_python=early["python"] / greedy_s,
+        speedup_vs_dijkstra_early=min(early.values()) / greedy_s)
     rows += list(by.values())
     log(f"[planning_cost] {n} nodes, {edge_cost} edge costs: expanded "
         f"greedy {by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
@@ -352,7 +431,8 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
         f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
         f"{greedy['seconds_per_query']:.2e} (jit walk "
         f"{greedy['seconds_per_query_jit_walk']:.2e}) vs scipy Dijkstra "
-        f"{scipy_seconds:.2e}")
+        f"{scipy_seconds:.2e}, stopped at the goal {early['scipy']:.2e} "
+        f"(heapq {early['python']:.2e})")
   return rows
 
 
@@ -389,5 +469,20 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f" expanded, path x{r['consistent_path_cost_ratio']:.3f}; "
             f"unscaled: {r['unscaled_expanded_per_query']:.0f} expanded, path "
             f"x{r['unscaled_path_cost_ratio']:.3f}")
+    speedups = {r["nodes"]: r for r in rows
+                if r.get("edge_cost", "score") == edge_cost
+                and "speedup_vs_dijkstra_full" in r}
+    for r in rows:
+      g = speedups.get(r["nodes"])
+      if (g is not None and r.get("edge_cost", "score") == edge_cost
+          and "seconds_per_query_early_scipy" in r):
+        out.append(
+            f"- {r['nodes']} nodes: Dijkstra stopped at the goal region "
+            f"{r['seconds_per_query_early_scipy']:.2e} s/query (scipy, "
+            f"{r['early_scipy_calls_per_query']:.1f} calls; heapq "
+            f"{r['seconds_per_query_early_python']:.2e}); greedy "
+            f"{g['speedup_vs_dijkstra_full']:.3g}x faster than the full "
+            f"scipy Dijkstra, {g['speedup_vs_dijkstra_early']:.3g}x than "
+            "the fastest early-stopping one")
     out.append("")
   return "\n".join(out)

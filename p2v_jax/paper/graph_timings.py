@@ -1,4 +1,7 @@
-"""Timing of the host graph build: rerank -> symmetrize -> from_neighbors.
+"""Graph timings: the host graph build, and planning cost at scale.
+
+Entry `graph_build` times the host graph build, rerank -> symmetrize ->
+from_neighbors.
 
 This is the graph-building path of `eval.planning_cost.candidate_graph`
 after the candidates are scored, timed on synthetic inputs shaped like the
@@ -12,18 +15,29 @@ Entry `graph_build`: `seconds` (the whole build) and its split
 `rerank_seconds`, `symmetrize_seconds` and `from_neighbors_seconds` (the
 last includes the copies to the JAX device), from the fastest of `repeats`
 builds; the first build is kept as `first_call_s`.
+
+Entry `planning_cost` is `eval.planning_cost.measure` on one graph of
+`cost_rollouts` x 10 frames (100 000 nodes by default) with a finished
+run's local metric and Phi, as the Table 1 suite's planning-cost sweep runs
+it for one size: its rows, and per edge cost greedy's seconds per query
+against scipy's Dijkstra over every node and stopped at the goal region.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import numpy as np
 
 from p2v_jax import graph as graph_lib
 from p2v_jax import neighbors
+from p2v_jax import pipeline
+from p2v_jax.data import sources
+from p2v_jax.eval import planning_cost
 
 Entry = dict[str, Any]
 ROLLOUT_LEN = 10
@@ -104,3 +118,75 @@ def bench_graph_build(n: int, num_candidates: int, num_neighbors: int,
       device=jax.devices()[0].platform, repeats=int(max(repeats, 1)),
       timing=(f"fastest of {max(repeats, 1)} builds after a first one; the "
               "split is that build's"))
+
+
+def bench_graph_build_settings(settings: Any) -> Entry:
+  """`graph_build` at settings.graph_n (or n) nodes (the benchmark config:
+  graph_candidates, num_neighbors, radius, repeats, seed)."""
+  s = settings
+  return bench_graph_build(s.graph_n or s.n, s.graph_candidates,
+                           s.num_neighbors, s.radius, s.repeats, s.seed)
+
+
+def _trained_run(config, run_dir: str, log: Callable[[str], None]):
+  """pipeline.TrainedRun of `config` in run_dir, trained there first if it
+  holds no finished run."""
+  if not os.path.exists(os.path.join(run_dir, "results.json")):
+    log(f"[benchmark] training {run_dir} for planning_cost ...")
+    pipeline.train_and_evaluate(config, run_dir, sources.make_dataset)
+  return pipeline.load_trained(config, run_dir)
+
+
+def bench_planning_cost(settings: Any, get_nav_config: Callable[[str], Any],
+                        log: Callable[[str], None] = print) -> Entry:
+  """`planning_cost.measure` on one graph of settings.cost_rollouts rollouts.
+
+  Args:
+    settings: the benchmark config (its cost_* fields).
+    get_nav_config: experiments/configs/nav.py's get_config; the run's
+      config is get_nav_config(settings.cost_config) without figures.
+    log: progress lines.
+
+  Returns:
+    The entry: nodes, the measure rows (`rows`), and per edge cost
+    (`by_edge_cost`) greedy's seconds per query and scipy's Dijkstra's,
+    over every node and stopped at the goal region, with the speed-ups.
+  """
+  s = settings
+  config = get_nav_config(s.cost_config)
+  config.figures = False
+  data_config = get_nav_config(s.cost_config)
+  # as the Table 1 suite's sweep: seed 1000 + rollouts for each size
+  data_config.seed = 1000 + s.cost_rollouts
+  data_config.data.n_rollouts = s.cost_rollouts
+  with tempfile.TemporaryDirectory() as tmp:
+    trained = _trained_run(config, s.cost_run_dir or tmp, log)
+    ds = sources.make_dataset(data_config)
+    start = time.perf_counter()
+    rows = planning_cost.measure(
+        config, trained, ds, queries=s.cost_queries,
+        num_candidates=s.cost_candidates, seed=config.eval.seed,
+        timing_queries=s.cost_timing_queries,
+        edge_costs=tuple(e for e in s.cost_edges.split(",") if e), log=log)
+    seconds = time.perf_counter() - start
+  by_edge_cost = {}
+  for r in rows:
+    keys = {"plan2vec_greedy": ("seconds_per_query",
+                                "speedup_vs_dijkstra_full",
+                                "speedup_vs_dijkstra_early"),
+            "dijkstra": ("seconds_per_query_full_scipy",
+                         "seconds_per_query_early_scipy",
+                         "seconds_per_query_early_python",
+                         "expanded_per_query")}.get(r["method"], ())
+    head = by_edge_cost.setdefault(r["edge_cost"], {})
+    head.update({f"{r['method']}_{k}": r[k] for k in keys})
+  return dict(name="planning_cost", nodes=ds.num_frames,
+              cost_config=s.cost_config, queries=s.cost_queries,
+              timing_queries=s.cost_timing_queries,
+              num_candidates=s.cost_candidates, by_edge_cost=by_edge_cost,
+              rows=rows, seconds=seconds,
+              note=("planning_cost.measure (graph build, calibration and "
+                    "every search) for one graph; its rows as the Table 1 "
+                    "suite writes them to planning_cost_all.json"),
+              device=jax.devices()[0].platform, repeats=1,
+              timing="one measure call; see each row's notes")

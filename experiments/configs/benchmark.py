@@ -1,0 +1,82 @@
+"""Benchmark configs: `get_config("")` (the full one) or `get_config("smoke")`.
+
+  --config=experiments/configs/benchmark.py
+  --config=experiments/configs/benchmark.py:smoke --config.n=500
+  --config=experiments/configs/benchmark.py --config.only=graph_build \
+      --config.graph_n=100000
+
+`only` names entries to run alone, without the dataset of the others:
+matmul_f32, graph_build, planning_cost (comma-separated, in that order of
+the list given). p2v_jax/paper/timing_suite.py reads this config.
+"""
+
+import ml_collections
+
+
+def get_config(arg: str = "") -> ml_collections.ConfigDict:
+  if arg not in ("", "smoke"):
+    raise ValueError(f"config arg must be '' or 'smoke', got {arg!r}")
+  smoke = arg == "smoke"
+
+  c = ml_collections.ConfigDict()
+  c.only = ""  # e.g. "graph_build,matmul_f32": just these entries
+  c.n = 10000  # state points: n // 10 rollouts of 10 frames
+  c.layout = "c_maze"
+  c.repeats = 3  # steady-state calls per timed piece
+  c.seed = 0  # data, networks and query pairs
+  c.image = True  # also render n frames and time the image networks
+  c.image_config = "c_maze_image"  # nav config of the image networks
+  c.pipeline = True  # also time one whole pipeline run
+  c.pipeline_config = "c_maze_state"  # nav config of that run
+
+  c.matmul_size = 2048  # the f32 ceiling: [size, size] x [size, size]
+  c.matmul_min_repeats = 5  # cheap calls, and every fraction's denominator
+
+  c.lm_batch = 256
+  c.lm_steps_per_call = 100
+  c.lm_train_steps = 3000  # untimed, before the search: a real-run graph
+  c.num_neighbors = 128  # K of the search and of graph_build
+  c.radius = 1.0  # score radius of the search and of graph_build
+  c.allpairs_repeats = 1
+
+  c.p2v_latent = 64
+  c.p2v_uniform_batch = 256
+  c.p2v_rollout_agents = 32
+  c.p2v_rollout_horizon = 8
+  c.p2v_steps_per_call = 5
+  c.greedy_queries = 500
+  c.greedy_horizon = 50
+  c.dijkstra_sources = 10
+
+  c.image_lm_batch = 128
+  # XLA-CPU convolutions inside a while loop are ~30x slower: the image
+  # chunk is unrolled and kept short.
+  c.image_lm_steps_per_call = 10
+  c.image_lm_train_steps = 300
+
+  c.graph_n = 0  # nodes of graph_build (0: n)
+  c.graph_candidates = 64  # the planning-cost sweep's candidates per node
+
+  # planning_cost (only when named in `only`): planning_cost.measure on a
+  # graph of cost_rollouts x 10 frames, with the local metric and Phi of a
+  # finished run of cost_config (trained first if cost_run_dir has none).
+  c.cost_config = "open_room_state"
+  c.cost_run_dir = ""  # "": train into a temporary folder
+  c.cost_rollouts = 10000
+  c.cost_queries = 20
+  c.cost_timing_queries = 1000
+  c.cost_candidates = 64
+  c.cost_edges = "unit,score"
+
+  if smoke:
+    c.n = 1000
+    c.repeats = 1
+    c.lm_train_steps = 300
+    c.dijkstra_sources = 5
+    c.image_lm_train_steps = 0
+    c.pipeline_config = "c_maze_state,smoke"
+    c.cost_config = "open_room_state,smoke"
+    c.cost_rollouts = 30
+    c.cost_queries = 5
+    c.cost_timing_queries = 20
+  return c
