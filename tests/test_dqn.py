@@ -225,6 +225,17 @@ def test_evaluate_dqn_on_given_pairs_pads_the_last_batch():
     dqn.evaluate_dqn(GridEnv(4, seed=1), q, starts=starts)
 
 
+def test_evaluate_dqn_compiles_its_acting_function_once(compile_log):
+  q, _ = dqn.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
+                       seed=0, **GRID_KW)
+  with compile_log() as first:
+    dqn.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=0)
+  with compile_log() as second:
+    dqn.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=1)
+  assert any("epsilon_greedy" in name for name in first), first
+  assert not any("epsilon_greedy" in name for name in second), second
+
+
 def test_budget_is_exact_and_counts_only_taken_steps():
   env = GridEnv(8, seed=1)
   _, log = dqn.train_dqn(env, grid_reached, env_steps=37, seed=3,

@@ -61,12 +61,9 @@ def test_encode_all_pads_without_recompiling(image_result, compile_log):
   assert first.shape == (300, 2) and first.dtype == np.float32
   np.testing.assert_allclose(
       first[:128], np.asarray(result.encode_mean(obs[:128])), atol=1e-5)
-  cache_size = getattr(result.encode_fn, "_cache_size", lambda: 0)
-  before = cache_size()
   with compile_log() as names:
     second = vae.encode_all(result, obs[:201], chunk=128)
   assert names == [], names
-  assert cache_size() == before
   assert second.shape == (201, 2)
   np.testing.assert_allclose(second, first[:201], atol=1e-5)
 

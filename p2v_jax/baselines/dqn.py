@@ -28,6 +28,7 @@ bool [B]` (data_gen.nav_env.NavEnv has them).
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any, Callable, Sequence
 
@@ -266,17 +267,21 @@ def make_update_chunk(net: nets.Network,
   return jax.jit(chunk, donate_argnums=0)
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def epsilon_greedy(net: nets.Network, num_actions: int, params, obs, goal,
+                   key, epsilon):
+  """Epsilon-greedy actions int32 [B] for obs, goal [B, D]; compiled once
+  per (network, action count), for training and evaluation alike."""
+  greedy = jnp.argmax(net.bind(params)(obs, goal), axis=-1)
+  k_eps, k_rand = jax.random.split(key)
+  rand = jax.random.randint(k_rand, greedy.shape, 0, num_actions)
+  explore = jax.random.uniform(k_eps, greedy.shape) < epsilon
+  return jnp.where(explore, rand, greedy).astype(jnp.int32)
+
+
 def make_act(net: nets.Network, num_actions: int):
-  """Jitted epsilon-greedy `act(params, obs, goal, key, epsilon) -> [B]`."""
-
-  def act(params, obs, goal, key, epsilon):
-    greedy = jnp.argmax(net.bind(params)(obs, goal), axis=-1)
-    k_eps, k_rand = jax.random.split(key)
-    rand = jax.random.randint(k_rand, greedy.shape, 0, num_actions)
-    explore = jax.random.uniform(k_eps, greedy.shape) < epsilon
-    return jnp.where(explore, rand, greedy).astype(jnp.int32)
-
-  return jax.jit(act)
+  """`act(params, obs, goal, key, epsilon) -> [B]` (see epsilon_greedy)."""
+  return functools.partial(epsilon_greedy, net, num_actions)
 
 
 # ---------------------------------------------------------------------------

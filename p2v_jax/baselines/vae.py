@@ -9,6 +9,7 @@ networks and the ELBO terms are in vae_nets.py.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -267,18 +268,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   if kl_warmup_steps is None:
     kl_warmup_steps = calls * steps_per_call // 3
 
-  encode_fn = jax.jit(lambda v, x: bind(net, v).encode(x)[0])
-  eval_fn = jax.jit(lambda v, x: jnp.stack(
-      batch_terms(bind(net, v), x, None), axis=-1))
-
-  def reconstruct(v, x):
-    model = bind(net, v)
-    return model.to_obs(model.decode(model.encode(x)[0]))
-
-  def decode(v, z):
-    model = bind(net, v)
-    return model.to_obs(model.decode(z))
-
+  encode_fn = functools.partial(_encode_mean, net)
+  eval_fn = functools.partial(_heldout_terms, net)
   eval_chunk = min(eval_chunk, n_hold)
   constants = net.constants
   init_metrics = _evaluate((params, constants), obs, holdout_idx, eval_chunk,
@@ -311,8 +302,33 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       holdout_idx=holdout_idx, steps=calls * steps_per_call,
       train_time_s=end - start,
       steps_per_s=calls * steps_per_call / (end - compiled_at),
-      encode_fn=encode_fn, reconstruct_fn=jax.jit(reconstruct),
-      decode_fn=jax.jit(decode))
+      encode_fn=encode_fn,
+      reconstruct_fn=functools.partial(_reconstruct, net),
+      decode_fn=functools.partial(_decode, net))
+
+
+# Jitted once per network (static): every VaeResult of the same network and
+# shapes reuses the compiled executables.
+@functools.partial(jax.jit, static_argnums=0)
+def _encode_mean(net, variables, x):
+  return bind(net, variables).encode(x)[0]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _heldout_terms(net, variables, x):
+  return jnp.stack(batch_terms(bind(net, variables), x, None), axis=-1)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _reconstruct(net, variables, x):
+  model = bind(net, variables)
+  return model.to_obs(model.decode(model.encode(x)[0]))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _decode(net, variables, z):
+  model = bind(net, variables)
+  return model.to_obs(model.decode(z))
 
 
 def encode_all(result: VaeResult, obs: np.ndarray,
