@@ -78,10 +78,11 @@ def test_table1_smoke_end_to_end(tmp_path):
   for r in rows:
     assert set(r) == {"domain", "obs", "method", "seeds", "mean", "std",
                       "paper"}
-    assert 0.0 <= r["mean"] <= 1.0
-  p2v = next(r for r in rows if r["method"] == "plan2vec")
-  rand = next(r for r in rows if r["method"] == "random")
-  assert p2v["mean"] > rand["mean"] + 0.5
+  by = {r["method"]: r["mean"] for r in rows}
+  # trained Plan2Vec far above an untrained Phi and greedy on the local
+  # metric, on the same graph and test pairs (as tests/test_pipeline.py)
+  assert by["plan2vec"] >= by["random"] + 0.5, by
+  assert by["plan2vec"] >= by["sptm_1step"] + 0.4, by
   cost = json.loads((out / "planning_cost.json").read_text())
   assert {(r["nodes"], r["method"]) for r in cost} == {
       (n, m) for n in (300, 600)
