@@ -1,4 +1,5 @@
-r"""Runs the whole Plan2Vec pipeline for one config (DESIGN §3).
+r"""Runs the whole Plan2Vec pipeline for one config (BUILD.md, the
+`experiments.run` contract).
 
   python -m experiments.run --config=experiments/configs/nav.py:c_maze_state \
       --workdir=workdirs/c_maze_state [--config.seed=1]

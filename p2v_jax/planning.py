@@ -1,4 +1,4 @@
-"""Planners on the learned graph and the `clean-v1` evaluation (DESIGN §4).
+"""Planners on the learned graph and the `clean-v1` evaluation (BUILD.md).
 
 The greedy planner walks the graph: each step it moves to the neighbour
 with the lowest goal cost (for Plan2Vec, ||Phi(n) - Phi(g)||), the one step

@@ -37,7 +37,10 @@ def test_rope_pipeline_scores_segments(tmp_path):
   assert results["success_radius"] == pytest.approx(np.quantile(step, 0.9))
   assert set(results["baselines"]) == {"sptm_1step", "sptm_full", "vae",
                                        "random", "oracle"}
-  assert 0.0 <= results["success_rate"] <= 1.0
+  # Plan2Vec must beat an untrained Phi on the same graph (measured on this
+  # tiny rope: 1.00 against 0.32)
+  assert results["success_rate"] >= results["baselines"]["random"] + 0.4, (
+      results["success_rate"], results["baselines"])
   for name in ("neighbors_per_node.png", "plan_strip.png"):
     assert (tmp_path / "figures" / name).stat().st_size > 1000
 

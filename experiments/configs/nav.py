@@ -30,6 +30,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.data_path = ""  # an existing dataset .npz instead of generating one
   c.quiet = False
   c.figures = True
+  # JAX's persistent compilation cache: a folder, "off", or "" for
+  # $P2V_COMPILE_CACHE or else <user cache dir>/p2v_jax/jax_cache
+  c.compile_cache = ""
 
   c.data = ml_collections.ConfigDict()
   c.data.n_rollouts = 1000
@@ -70,7 +73,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.plan2vec = ml_collections.ConfigDict()
   # images: an MLP head over the siamese metric's frozen conv encoder
   c.plan2vec.input = "local_metric_features"
-  c.plan2vec.latent = 64  # measured: see BUILD.md, latent sweep
+  c.plan2vec.latent = 64  # measured: RESULTS.md, latent sweep
   c.plan2vec.hidden = (128, 128)
   c.plan2vec.fourier_octaves = 3  # input features sin/cos(2^k pi x), k < 3
   c.plan2vec.learning_rate = 3e-3

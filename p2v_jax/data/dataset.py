@@ -1,4 +1,5 @@
-"""TrajectoryDataset: the one on-disk format every stage reads (DESIGN §3).
+"""TrajectoryDataset: the one on-disk format every stage reads (BUILD.md,
+"Dataset file").
 
 A dataset is a set of observation sequences. Arrays (N = total frames):
   obs      float32 [N, D] states, or uint8 [N, H, W] / [N, H, W, C] images

@@ -5,7 +5,8 @@ A cell is (domain, obs, method); its value is the mean ± std over seeds of
 the same run's results.json (same graph, same test pairs); DQN rows come
 from its own runs. `paper` is the paper's Table 1 entry as a fraction
 (None where the paper has none). The paper's numbers were measured under a
-protocol that leaked ground truth (DESIGN §4); they are context, not a bar.
+protocol that leaked ground truth (see clean-v1 in BUILD.md); they are
+context, not a bar.
 """
 
 from __future__ import annotations
