@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Self
 
 import numpy as np
 
@@ -174,7 +175,7 @@ class TopDownRenderer:
     """Frees the GL context; render may not be called afterwards."""
     self._renderer.close()
 
-  def __enter__(self) -> "TopDownRenderer":
+  def __enter__(self) -> Self:
     return self
 
   def __exit__(self, *exc_info) -> None:

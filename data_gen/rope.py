@@ -60,7 +60,7 @@ import numpy as np
 # data_gen.render sets MUJOCO_GL (when unset) before importing mujoco, so it
 # has to be imported before mujoco is.
 from data_gen import render as render_lib
-from data_gen.rope_scene import (  # noqa: F401  some are re-exported
+from data_gen.rope_scene import (
     BEND_STIFFNESS, CAMERA, CAMERA_VIEW_HALF, DEFAULT_IMAGE_SIZE,
     EDGE_SOLREF, FLOOR_LEVEL, INITIAL_SETTLE_STEPS, INTERIOR_HALF,
     MIN_POKE_MOVE, N_VERTICES, PEG_CENTERS, PEG_LEVEL, PEG_RADIUS,

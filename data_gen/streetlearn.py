@@ -35,6 +35,7 @@ Load with p2v_jax.data.streetlearn.load_streetlearn(DIR, "all").
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import dataclasses
 import io
 import json
@@ -43,7 +44,7 @@ import os
 import sys
 import tempfile
 import time
-from typing import Any, Callable
+from typing import Any
 
 from absl import app
 from absl import flags
@@ -192,8 +193,8 @@ def make_city(size: str = "tiny", seed: int = 0,
 def _facade_png(path: str, wall, window, width: float, height: float) -> None:
   tile = np.empty((35, 30, 3), np.uint8)
   tile[:] = wall
-  top = int(round(35 * (1 - height) / 2))
-  side = int(round(30 * (1 - width) / 2))
+  top = round(35 * (1 - height) / 2)
+  side = round(30 * (1 - width) / 2)
   tile[top:35 - top, side:30 - side] = window
   Image.fromarray(tile).save(path)
 
@@ -385,12 +386,12 @@ def city_meta(city: City, alias: dict[str, Any]) -> dict[str, Any]:
   spacing_deg = sl.median_spacing(sl.corrected_xy(city.lng, city.lat))
   return dict(
       source="data_gen.streetlearn", size=city.size, seed=city.seed,
-      n_panoramas=int(len(city.xy)), avenues=city.avenues,
+      n_panoramas=len(city.xy), avenues=city.avenues,
       streets=city.streets, block_segments=BLOCK_SEGMENTS,
       node_spacing_m=SPACING_M, node_spacing_deg=spacing_deg,
       street_half_width_m=STREET_HALF_WIDTH_M, templates=city.templates,
       variation=city.variation,
-      facades=len(FACADES), buildings=int(len(city.buildings)),
+      facades=len(FACADES), buildings=len(city.buildings),
       origin_lat=ORIGIN_LAT, origin_lng=ORIGIN_LNG,
       m_per_deg_lat=M_PER_DEG_LAT, m_per_deg_lng=M_PER_DEG_LNG,
       camera=dict(height_m=CAMERA_HEIGHT_M, cube_face_px=FACE_SIZE,

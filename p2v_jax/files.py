@@ -10,12 +10,13 @@ temporary name.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 import contextlib
 import json
 import os
 import subprocess
 import tempfile
-from typing import Any, Callable, IO, Iterator
+from typing import Any, IO
 
 import numpy as np
 

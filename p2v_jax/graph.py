@@ -139,7 +139,7 @@ def summary(graph: Graph, traj_id: np.ndarray) -> dict[str, float | int]:
   degree = np.bincount(src, minlength=graph.num_nodes)
   return {
       "nodes": graph.num_nodes,
-      "edges": int(len(src)),
+      "edges": len(src),
       "components": int(weak),
       "strong_components": int(strong),
       "largest_strong_component_fraction": float(largest / graph.num_nodes),

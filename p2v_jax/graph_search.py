@@ -11,9 +11,9 @@ path it returns is then checked against Dijkstra's, not assumed optimal.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import dataclasses
 import heapq
-from typing import Callable
 
 import numpy as np
 import scipy.sparse
@@ -34,7 +34,7 @@ class Csr:
     return len(self.indptr) - 1
 
   @classmethod
-  def from_graph(cls, graph: graph_lib.Graph) -> "Csr":
+  def from_graph(cls, graph: graph_lib.Graph) -> Csr:
     src, dst, cost = graph_lib.edge_list(graph)
     n = graph.num_nodes
     # duplicates (same src, dst) keep their cheapest cost; scipy would sum

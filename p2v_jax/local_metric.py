@@ -106,7 +106,7 @@ class PairData:
 
   @classmethod
   def from_tables(cls, obs: np.ndarray,
-                  tables: pairs_lib.PairTables) -> "PairData":
+                  tables: pairs_lib.PairTables) -> PairData:
     return cls(obs=jnp.asarray(obs), nodes=jnp.asarray(tables.nodes),
                pos_first=jnp.asarray(tables.pos_first),
                pos_second=jnp.asarray(tables.pos_second),

@@ -7,7 +7,7 @@ import math
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, ClassVar, Self
 
 import jax
 import numpy as np
@@ -79,7 +79,7 @@ class Progress:
     elapsed = time.perf_counter() - self.start
     done = step - self.first_step
     rate = done / elapsed if elapsed > 0 and done > 0 else float("nan")
-    eta = (self.total - step) / rate if rate == rate and rate > 0 else 0.0
+    eta = (self.total - step) / rate if rate > 0 else 0.0
     extra = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                      for k, v in info.items())
     print(f"[{self.stage}] {step}/{self.total} ({rate:.1f}/s, eta {eta:.0f}s)"
@@ -95,9 +95,10 @@ class CompileStats:
   process pays, cache or not. `cache_hits` counts persistent-cache hits.
   """
 
-  _EVENTS = {"/jax/core/compile/backend_compile_duration": "backend_compile_s",
-             "/jax/core/compile/jaxpr_trace_duration": "trace_s",
-             "/jax/core/compile/jaxpr_to_mlir_module_duration": "trace_s"}
+  _EVENTS: ClassVar[dict[str, str]] = {
+      "/jax/core/compile/backend_compile_duration": "backend_compile_s",
+      "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+      "/jax/core/compile/jaxpr_to_mlir_module_duration": "trace_s"}
 
   def __init__(self):
     self.backend_compile_s = 0.0
@@ -116,12 +117,12 @@ class CompileStats:
     if event == "/jax/compilation_cache/cache_hits":
       self.cache_hits += 1
 
-  def __enter__(self) -> "CompileStats":
+  def __enter__(self) -> Self:
     jax.monitoring.register_event_duration_secs_listener(self._on_duration)
     jax.monitoring.register_event_listener(self._on_event)
     return self
 
-  def __exit__(self, *exc: Any) -> None:
+  def __exit__(self, *exc: object) -> None:
     jax.monitoring.unregister_event_duration_listener(self._on_duration)
     jax.monitoring.unregister_event_listener(self._on_event)
 

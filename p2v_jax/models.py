@@ -57,7 +57,8 @@ def phi_inputs(config, metric: lm_lib.LocalMetric, lm_params,
     raise ValueError(f"plan2vec.input={config.plan2vec.input!r} is not "
                      "supported for images (use 'local_metric_features')")
   if not isinstance(metric.net.bind(lm_params), nets.SiameseMetric):
-    raise ValueError("plan2vec.input='local_metric_features' needs the "
+    raise ValueError(  # noqa: TRY004  a config error, reported as one
+        "plan2vec.input='local_metric_features' needs the "
                      "siamese local metric (local_metric.arch='siamese')")
   features, _ = nbr_lib.encode_all(metric, lm_params, obs)
   return np.asarray(features, np.float32)

@@ -357,7 +357,7 @@ def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
   cand = np.asarray(cand)
   forced = np.asarray(forced)
   raw = np.asarray(scores, np.float32)
-  n, m = cand.shape
+  n, _m = cand.shape
   k = num_neighbors
   # Forced neighbours: the valid ones, moved to the front in their order.
   front = np.argsort(forced < 0, axis=1, kind="stable")

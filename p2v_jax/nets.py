@@ -7,8 +7,9 @@ takes the parameters explicitly and rebuilds the module with `net.bind`.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 import dataclasses
-from typing import Callable, Sequence
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -62,7 +63,7 @@ class MLP(nnx.Module):
 
   def __init__(self, sizes: Sequence[int], *, rngs: nnx.Rngs):
     self.layers = nnx.List([
-        nnx.Linear(a, b, rngs=rngs) for a, b in zip(sizes[:-1], sizes[1:])])
+        nnx.Linear(a, b, rngs=rngs) for a, b in itertools.pairwise(sizes)])
 
   def __call__(self, x: jax.Array) -> jax.Array:
     for layer in self.layers[:-1]:

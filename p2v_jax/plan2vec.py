@@ -109,7 +109,7 @@ def embed_all(net: Network, params, obs: jax.Array,
   """Phi of every node, via `lax.map` over fixed chunks: [N, d]."""
   n = obs.shape[0]
   pad = (-n) % chunk_size if n > chunk_size else 0
-  size = chunk_size if n > chunk_size else n
+  size = min(n, chunk_size)
   padded = jnp.concatenate([obs, jnp.repeat(obs[:1], pad, axis=0)])
   blocks = padded.reshape(-1, size, *obs.shape[1:])
   emb = jax.lax.map(lambda b: net.bind(params)(b), blocks)

@@ -9,8 +9,8 @@ here only to score episodes, as an environment's success signal would.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import functools
-from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -117,5 +117,5 @@ def evaluate(paths: np.ndarray, pairs: np.ndarray, pos: np.ndarray,
                             / np.maximum(optimal_hops[success], 1)))
   return {"success_rate": float(success.mean()),
           "success_ci95": list(wilson_interval(n_ok, len(success))),
-          "episodes": int(len(success)),
+          "episodes": len(success),
           "path_ratio": ratio}

@@ -9,8 +9,9 @@ given a Checkpointer, checkpoints and resumes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import os
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp

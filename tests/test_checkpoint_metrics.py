@@ -83,7 +83,7 @@ def test_latest_step_and_max_to_keep(tmp_path):
   assert ckpt.latest_step() == 6
   back = ckpt.restore(4, state)
   np.testing.assert_array_equal(back["x"], [0.0, 4.0, 8.0])
-  with pytest.raises(Exception):
+  with pytest.raises(FileNotFoundError):
     ckpt.restore(2, state)  # dropped by max_to_keep
   assert Checkpointer(tmp_path).latest_step() == 6
 

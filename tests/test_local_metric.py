@@ -264,7 +264,7 @@ def test_train_chunk_is_deterministic_and_grouping_free():
   data = lm.PairData.from_tables(ds.obs, tables)
   metric, params = make_metric(ds.obs)
   optimizer = optax.sgd(1e-2)
-  copy = lambda tree: jax.tree_util.tree_map(jnp.copy, tree)  # noqa: E731
+  copy = lambda tree: jax.tree_util.tree_map(jnp.copy, tree)
   one = lm.make_train_chunk(metric, optimizer, 16, 4, seed=5)
   two = lm.make_train_chunk(metric, optimizer, 16, 2, seed=5)
   a = one(lm.init_state(copy(params), optimizer), data)[0]

@@ -61,15 +61,16 @@ def test_smoke_run_writes_the_workdir_contract(smoke_run):
   assert emb.dtype == np.float32
   assert emb.shape == (config.data.n_rollouts * config.data.rollout_len,
                        config.plan2vec.latent)
-  rows = [json.loads(l) for l in open(os.path.join(workdir,
-                                                   "metrics.jsonl"))]
+  with open(os.path.join(workdir, "metrics.jsonl")) as f:
+    rows = [json.loads(line) for line in f]
   assert {r["stage"] for r in rows} == {"local_metric", "plan2vec"}
   assert os.path.isdir(os.path.join(workdir, "checkpoints", "local_metric"))
   assert os.path.isdir(os.path.join(workdir, "checkpoints", "plan2vec"))
   for name in ("local_metric_vs_distance", "graph", "value_map", "embedding",
                "plans"):
     assert os.path.getsize(os.path.join(workdir, "figures", name + ".png"))
-  assert json.load(open(os.path.join(workdir, "config.json")))["seed"] == 0
+  with open(os.path.join(workdir, "config.json")) as f:
+    assert json.load(f)["seed"] == 0
   # every configured baseline, fitted by the registry, scored and noted
   assert set(results["baselines"]) == set(config.eval.baselines)
   assert set(results["baseline_notes"]) == set(config.eval.baselines)
@@ -113,6 +114,7 @@ def _run_binary(tmp_path, *flags):
          "--config=experiments/configs/nav.py:c_maze_state,smoke",
          f"--workdir={workdir}", "--config.quiet=True", *flags]
   proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True,
+                        check=False,
                         timeout=300)
   return proc, workdir
 

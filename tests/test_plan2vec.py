@@ -317,7 +317,7 @@ def test_rollout_pairs_follow_edges():
 
 def test_init_state_copies_target():
   obs = np.random.default_rng(0).normal(size=(6, 3)).astype(np.float32)
-  net, params = embedding_net(obs, hidden=(8,), latent=4)
+  _net, params = embedding_net(obs, hidden=(8,), latent=4)
   state = plan2vec.init_state(params, optax.adam(1e-3))
   for a, b in zip(jax.tree_util.tree_leaves(state.params),
                   jax.tree_util.tree_leaves(state.target_params)):
@@ -354,7 +354,7 @@ def test_plan2vec_learns_a_chain():
   chunk, optimizer = make_chunk(net, steps_per_call=50)
   state = plan2vec.init_state(params, optimizer)
   for _ in range(20):
-    state, metrics = chunk(state, jnp.asarray(obs), graph)
+    state, _metrics = chunk(state, jnp.asarray(obs), graph)
   emb, d = distances(state.params)
   assert scipy.stats.spearmanr(d[upper], hops[upper])[0] > 0.95
   assert scipy.stats.pearsonr(d[upper], hops[upper])[0] > 0.9

@@ -25,7 +25,7 @@ def readme_example() -> str:
     text = f.read()
   assert HEADING in text, f"README.md has no {HEADING!r} section"
   after = text[text.index(HEADING):]
-  match = re.search(r"^```python\n(.*?)^```", after, re.S | re.M)
+  match = re.search(r"^```python\n(.*?)^```", after, re.DOTALL | re.MULTILINE)
   assert match, f"no ```python block after {HEADING!r} in README.md"
   return match.group(1)
 
@@ -40,7 +40,7 @@ def test_readme_example_runs_and_plans(tmp_path):
                         timeout=600, check=False)
   assert proc.returncode == 0, proc.stderr[-3000:]
   rates = dict(re.findall(r"^(\w+) success_rate ([0-9.]+)$", proc.stdout,
-                          re.M))
+                          re.MULTILINE))
   assert set(rates) == {"untrained", "plan2vec"}, proc.stdout
   trained, untrained = float(rates["plan2vec"]), float(rates["untrained"])
   assert trained >= BAR, proc.stdout

@@ -119,7 +119,8 @@ def test_release_no_runs(tmp_path):
 @pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_release_bad_image(release, damage):
   path = os.path.join(release, "run_2", "img_1.png")
-  data = open(path, "rb").read()
+  with open(path, "rb") as f:
+    data = f.read()
   with open(path, "wb") as f:
     f.write(b"not an image at all" if damage == "garbage"
             else data[:len(data) // 2])
@@ -129,7 +130,8 @@ def test_release_bad_image(release, damage):
 
 def test_release_truncated_jpeg(release):
   path = os.path.join(release, "run_10", "frame0001.jpg")
-  data = open(path, "rb").read()
+  with open(path, "rb") as f:
+    data = f.read()
   with open(path, "wb") as f:
     f.write(data[:len(data) // 2])
   assert error_of(rope.load_release, release).startswith(path)
@@ -218,7 +220,8 @@ def test_legacy_bad_files(tmp_path):
                   str(truncated)).startswith(str(truncated))
   pickled = write_legacy(tmp_path / "p.npy", legacy_trajectories())
   cut = tmp_path / "cut.npy"
-  cut.write_bytes(open(pickled, "rb").read()[:3000])
+  with open(pickled, "rb") as f:
+    cut.write_bytes(f.read()[:3000])
   assert error_of(rope.load_legacy_npy, str(cut),
                   allow_pickle=True).startswith(str(cut))
   wrong_shape = str(tmp_path / "four_d.npy")

@@ -151,7 +151,7 @@ def test_converter_round_trips(tmp_path, npy):
 
 
 def test_subset_selection_by_bounding_box():
-  x0, y0, w, h = sl.SUBSETS["small"]
+  x0, y0, _w, h = sl.SUBSETS["small"]
   points = [
       (x0 + 0.001, y0 + 0.5 * h),          # inside
       (x0, y0),                            # on the corner: inside
@@ -362,7 +362,7 @@ def test_bad_plain_input_names_the_file(plain, case):
   with pytest.raises(DataError) as info:
     sl.load_streetlearn(root, subset)
   message = str(info.value)
-  assert message.startswith(path + ":") or message.startswith(path + " ")
+  assert message.startswith((path + ":", path + " "))
   assert "\n" not in message
 
 

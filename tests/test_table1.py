@@ -69,6 +69,7 @@ def test_table1_smoke_end_to_end(tmp_path):
          "--config.dqn=False", "--config.sample_rollouts=20",
          "--config.cost_rollouts=30,60", "--config.cost_queries=3"]
   proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900,
+                        check=False,
                         cwd=os.path.dirname(os.path.dirname(__file__)))
   assert proc.returncode == 0, proc.stderr[-3000:]
   rows = json.loads((out / "table1.json").read_text())
@@ -108,6 +109,7 @@ def test_table1_smoke_end_to_end(tmp_path):
   # (stale=reuse: a commit landing meanwhile would make the cells stale;
   # tests/test_provenance.py checks that default)
   again = subprocess.run(cmd + ["--config.stale=reuse"], capture_output=True,
+                         check=False,
                          text=True, timeout=300,
                          cwd=os.path.dirname(os.path.dirname(__file__)))
   assert again.returncode == 0, again.stderr[-3000:]

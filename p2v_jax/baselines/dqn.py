@@ -28,9 +28,10 @@ bool [B]` (data_gen.nav_env.NavEnv has them).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 import functools
 import time
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp

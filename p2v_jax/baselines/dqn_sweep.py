@@ -4,9 +4,10 @@ WORKDIR/dqn.json and not recomputed when found there."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import os
 import time
-from typing import Any, Callable
+from typing import Any
 
 import ml_collections
 import numpy as np

@@ -8,8 +8,9 @@ baselines, on Plan2Vec's graph and test pairs.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 import dataclasses
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import ml_collections
 

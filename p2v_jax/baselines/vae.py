@@ -8,12 +8,13 @@ networks and the ELBO terms are in vae_nets.py.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import dataclasses
 import functools
 import json
 import os
 import time
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -254,7 +255,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
                        f"(first: {bad[:5].tolist()})")
     obs = obs.astype(np.float32)
   n = obs.shape[0]
-  n_hold = int(round(n * holdout_fraction))
+  n_hold = round(n * holdout_fraction)
   if n - n_hold < 1 or n_hold < 1:
     raise ValueError(f"need frames for both training and held-out, got N={n}")
   perm = np.random.default_rng(seed).permutation(n)

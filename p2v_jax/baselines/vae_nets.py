@@ -25,8 +25,8 @@ The VAE sees only `obs`: no positions, no trajectory structure.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
-from typing import Sequence
 
 import jax
 import jax.numpy as jnp

@@ -74,7 +74,7 @@ class TrajectoryDataset:
     prv[~same] = -1
     return prv
 
-  def select_trajectories(self, keep: np.ndarray) -> "TrajectoryDataset":
+  def select_trajectories(self, keep: np.ndarray) -> TrajectoryDataset:
     """The sub-dataset of frames whose trajectory id is in `keep`."""
     mask = np.isin(self.traj_id, keep)
     return TrajectoryDataset(
@@ -94,7 +94,7 @@ class TrajectoryDataset:
     atomic_savez(path, **arrays)
 
   @classmethod
-  def load(cls, path: str | os.PathLike) -> "TrajectoryDataset":
+  def load(cls, path: str | os.PathLike) -> TrajectoryDataset:
     """Loads and validates a dataset file; raises DataError naming the file."""
     path = os.fspath(path)
     if not os.path.exists(path):

@@ -100,7 +100,7 @@ def split_trajectories(ds: TrajectoryDataset, holdout_fraction: float,
   ids = np.unique(ds.traj_id)
   rng = np.random.default_rng(seed)
   rng.shuffle(ids)
-  n_held = int(round(holdout_fraction * len(ids)))
+  n_held = round(holdout_fraction * len(ids))
   if len(ids) > 1:
     n_held = min(max(n_held, 1), len(ids) - 1)
   else:

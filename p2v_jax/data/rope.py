@@ -29,9 +29,9 @@ path. Numpy and pillow only: this module never imports jax.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import os
 import re
-from typing import Sequence
 
 import numpy as np
 from PIL import Image
@@ -271,7 +271,7 @@ def load_legacy_npy(path: str | os.PathLike,
       obj = np.load(path, allow_pickle=True, encoding="latin1")
   except DataError:
     raise
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:  # noqa: BLE001  pylint: disable=broad-except
     # Unpickling a damaged file can raise almost anything.
     detail = " ".join(str(e).split()) or "no details"
     raise DataError(f"{path}: not a readable .npy file, truncated or corrupt "

@@ -263,8 +263,8 @@ def load_panoramas(root: str | os.PathLike, subset: str = "all", *,
     spacing_deg = median_spacing(corrected_xy(lng, lat))
   meta = dict(source="streetlearn", root=os.path.abspath(source.root),
               layout=source.layout, view=source.view, subset=subset,
-              bbox=SUBSETS.get(subset), n_source=int(len(source.lat)),
-              n_panoramas=int(len(index)), image_size=int(image_size),
+              bbox=SUBSETS.get(subset), n_source=len(source.lat),
+              n_panoramas=len(index), image_size=int(image_size),
               node_spacing=float(median_spacing(pos)),
               node_spacing_deg=float(spacing_deg), **info)
   if "source" in source.meta:
@@ -350,7 +350,7 @@ def build_dataset(panoramas: Panoramas, *, seed: int = 0, traj_len: int = 10,
   frame = np.concatenate(trajs)
   lengths = np.array([len(t) for t in trajs])
   visits = np.bincount(frame, minlength=len(panoramas.pos))
-  meta.update(n_trajectories=int(len(trajs)), n_frames=int(len(frame)),
+  meta.update(n_trajectories=len(trajs), n_frames=len(frame),
               min_visits=int(visits.min()), unvisited=int(np.sum(visits == 0)),
               mean_traj_len=float(lengths.mean()))
   dataset = TrajectoryDataset(

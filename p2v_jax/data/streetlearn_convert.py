@@ -5,6 +5,7 @@ A folder written here appears only when complete (staged_folder).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 import contextlib
 import csv
 import json
@@ -12,7 +13,6 @@ import math
 import os
 import shutil
 import tempfile
-from typing import Callable, Iterator
 
 import numpy as np
 

@@ -32,6 +32,7 @@ Numpy and Pillow only: this module never imports jax or mujoco.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 import csv
 import dataclasses
 import io
@@ -39,7 +40,7 @@ import json
 import math
 import os
 import re
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 from PIL import Image, ImageFile
@@ -82,7 +83,7 @@ def decode_panorama(data: bytes, where: str,
       grey = im.convert("L").resize((size, size), Image.Resampling.BICUBIC)
   except DataError:
     raise
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:  # noqa: BLE001  pylint: disable=broad-except
     # Pillow raises OSError, SyntaxError, struct.error, ... on bad data.
     raise DataError(f"{where}: not a readable JPEG, truncated or corrupt "
                     f"({_one_line(e)})") from None
@@ -174,7 +175,7 @@ def _load_npy(path: str, allow_pickle: bool) -> np.ndarray:
     if "pickle" not in str(e).lower():
       raise DataError(f"{path}: truncated or corrupt .npy "
                       f"({_one_line(e)})") from None
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:  # noqa: BLE001  pylint: disable=broad-except
     raise DataError(f"{path}: truncated or corrupt .npy "
                     f"({_one_line(e)})") from None
   if not allow_pickle:
@@ -184,7 +185,7 @@ def _load_npy(path: str, allow_pickle: bool) -> np.ndarray:
                     "this file")
   try:
     return np.load(path, allow_pickle=True)
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:  # noqa: BLE001  pylint: disable=broad-except
     raise DataError(f"{path}: truncated or corrupt .npy "
                     f"({_one_line(e)})") from None
 
@@ -204,7 +205,7 @@ def _npy_length(path: str) -> int:
         shape, _, dtype = np.lib.format.read_array_header_2_0(f)
   except DataError:
     raise
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:  # noqa: BLE001  pylint: disable=broad-except
     raise DataError(f"{path}: not a readable .npy file "
                     f"({_one_line(e)})") from None
   if len(shape) != 1 or dtype.kind not in "SO":

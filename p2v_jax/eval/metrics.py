@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
@@ -82,7 +84,7 @@ def success_by_plan_length(success: np.ndarray, optimal_hops: np.ndarray,
   success = np.asarray(success, bool)
   opt = np.asarray(optimal_hops, np.float64)
   rows = []
-  for lo, hi in zip(edges[:-1], edges[1:]):
+  for lo, hi in itertools.pairwise(edges):
     sel = (opt >= lo) & (opt < hi)
     if sel.any():
       rows.append({"min_hops": lo, "max_hops": hi, "episodes": int(sel.sum()),

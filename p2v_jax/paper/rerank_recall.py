@@ -83,8 +83,8 @@ def _unordered_pairs(cand: np.ndarray) -> int:
   n, m = cand.shape
   first = np.repeat(np.arange(n, dtype=np.int64), m)
   second = cand.reshape(-1).astype(np.int64)
-  return int(len(np.unique(np.minimum(first, second) * n
-                           + np.maximum(first, second))))
+  return len(np.unique(np.minimum(first, second) * n
+                           + np.maximum(first, second)))
 
 
 def check(config, workdir: str, make_dataset) -> dict:

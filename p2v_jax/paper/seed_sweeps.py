@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import os
-from typing import Any, Callable
+from typing import Any
 
 import ml_collections
 import numpy as np

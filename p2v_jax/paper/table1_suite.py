@@ -20,12 +20,13 @@ trainer come in as callables: this package never imports mujoco.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import os
 import shutil
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -11,7 +11,8 @@ context, not a bar.
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -133,10 +134,10 @@ def markdown(table: list[dict[str, Any]],
       {str(r["seeds"]) for r in table})) + ". `oracle` is greedy on the true "
       "distance (ground truth; context only). `sptm_full` is Dijkstra on the "
       "learned graph. Paper numbers come from a protocol that leaked ground "
-      "truth.", "", "| domain | obs | margin over best baseline (no GT) | "
+      "truth.", "", ("| domain | obs | margin over best baseline (no GT) | "
       "best baseline | margin over passive-data baselines | best of those "
       "| paper order plan2vec > vae > sptm_1step > random "
-      "| found order |", "|---|---|---|---|---|---|---|---|"]
+      "| found order |"), "|---|---|---|---|---|---|---|---|"]
   signed = lambda v: "—" if v is None else f"{v:+.3f}"
   for r in margin_rows:
     lines.append(f"| {r['domain']} | {r['obs']} | {signed(r['margin'])} | "
