@@ -24,6 +24,7 @@ def shrink(config):
   return config
 
 
+@pytest.mark.slow
 def test_rope_pipeline_scores_segments(tmp_path):
   config = shrink(rope_configs.get_config("smoke"))
   config.data.n_trajectories, config.data.trajectory_len = 3, 30
@@ -45,6 +46,7 @@ def test_rope_pipeline_scores_segments(tmp_path):
     assert (tmp_path / "figures" / name).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_streetlearn_pipeline_table2_protocol(tmp_path):
   config = shrink(sl_configs.get_config("tiny,smoke"))
   results = pipeline.train_and_evaluate(config, str(tmp_path), make_dataset)

@@ -123,6 +123,7 @@ def test_corrupt_image_dataset_one_line_error(tmp_path, obs, needle):
   assert str(path) in message and needle in message and "\n" not in message
 
 
+@pytest.mark.slow
 def test_image_smoke_run_learns(tmp_path):
   config = nav.get_config("c_maze_image,smoke")
   config.quiet = True

@@ -36,6 +36,7 @@ def smoke_run(tmp_path_factory):
   return workdir, results
 
 
+@pytest.mark.slow
 def test_smoke_run_learns(smoke_run):
   _, results = smoke_run
   base = results["baselines"]
@@ -48,6 +49,7 @@ def test_smoke_run_learns(smoke_run):
   assert results["graph"]["components"] == 1
 
 
+@pytest.mark.slow
 def test_smoke_run_writes_the_workdir_contract(smoke_run):
   workdir, results = smoke_run
   for key in ("domain", "obs", "method", "protocol", "seed", "success_rate",
@@ -88,6 +90,7 @@ def test_unknown_baseline_is_refused_before_any_fit():
                      workdir="")
 
 
+@pytest.mark.slow
 def test_training_never_reads_pos(tmp_path):
   """Scrambling the ground truth leaves the learned embedding unchanged."""
   config = tiny_config(**{"local_metric.steps": 200, "plan2vec.steps": 100,
@@ -140,6 +143,7 @@ def _write_bad_datasets(tmp_path):
                                   "half_size": [0.28, 0.28]}]}))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flag,needle", [
     ("--config.data_path={d}/missing.npz", "missing.npz"),
     ("--config.data_path={d}/truncated.npz", "truncated.npz"),

@@ -73,6 +73,7 @@ def smoke_run(tmp_path_factory):
   return workdir, folder, suite.config("open_room", "state", 0), results
 
 
+@pytest.mark.slow
 def test_results_json_records_provenance(smoke_run):
   _, folder, config, results = smoke_run
   saved = files.read_json(os.path.join(folder, "results.json"))
@@ -87,6 +88,7 @@ def test_results_json_records_provenance(smoke_run):
   assert files.provenance_differences(saved, config, saved["commit"]) == []
 
 
+@pytest.mark.slow
 def test_suite_reads_its_own_cell_back(smoke_run, monkeypatch):
   """The next suite finds the real cell current and reuses it."""
   workdir, _, _, results = smoke_run

@@ -61,6 +61,7 @@ def test_margins_with_dqn_and_without():
   assert m["margin_passive"] == pytest.approx(0.95 - 0.3)
 
 
+@pytest.mark.slow
 def test_table1_smoke_end_to_end(tmp_path):
   out = tmp_path / "t1"
   cmd = [sys.executable, "-m", "experiments.table1", f"--workdir={out}",
