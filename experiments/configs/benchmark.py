@@ -32,27 +32,28 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c.matmul_size = 2048  # the f32 ceiling: [size, size] x [size, size]
   c.matmul_min_repeats = 5  # cheap calls, and every fraction's denominator
 
-  c.lm_batch = 256
-  c.lm_steps_per_call = 100
+  c.lm_batch = 256  # local-metric train batch (pairs)
+  c.lm_steps_per_call = 100  # train steps per jitted chunk
   c.lm_train_steps = 3000  # untimed, before the search: a real-run graph
   c.num_neighbors = 128  # K of the search and of graph_build
   c.radius = 1.0  # score radius of the search and of graph_build
-  c.allpairs_repeats = 1
+  c.allpairs_repeats = 1  # steady calls of the all-pairs search
 
-  c.p2v_latent = 64
+  c.p2v_latent = 64  # Phi's embedding size
+  # the Plan2Vec chunk's batch: uniform pairs + agents x horizon rollouts
   c.p2v_uniform_batch = 256
   c.p2v_rollout_agents = 32
   c.p2v_rollout_horizon = 8
   c.p2v_steps_per_call = 5
-  c.greedy_queries = 500
-  c.greedy_horizon = 50
-  c.dijkstra_sources = 10
+  c.greedy_queries = 500  # (start, goal) pairs of the batched greedy walk
+  c.greedy_horizon = 50  # its steps
+  c.dijkstra_sources = 10  # single-source scipy Dijkstra calls per repeat
 
-  c.image_lm_batch = 128
+  c.image_lm_batch = 128  # pairs
   # XLA-CPU convolutions inside a while loop are ~30x slower: the image
   # chunk is unrolled and kept short.
   c.image_lm_steps_per_call = 10
-  c.image_lm_train_steps = 300
+  c.image_lm_train_steps = 300  # untimed, before the image search
 
   c.graph_n = 0  # nodes of graph_build (0: n)
   c.graph_candidates = 64  # the planning-cost sweep's candidates per node
