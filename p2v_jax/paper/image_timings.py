@@ -11,7 +11,8 @@ mujoco) and passed in as a dict. Entries (IMAGE_NAMES): `render_image`,
 
 from __future__ import annotations
 
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -90,8 +91,9 @@ def bench_render(timing: dict[str, Any]) -> Entry:
 def _siamese(ctx: stages.Context) -> nets.SiameseMetric:
   model = ctx.metric.net.bind(ctx.metric_params)
   if not isinstance(model, nets.SiameseMetric):
-    raise ValueError("the image benchmark needs the siamese local metric "
-                     "(local_metric.arch='siamese')")
+    raise ValueError(  # noqa: TRY004 (local_metric.arch, not a caller's type)
+        "the image benchmark needs the siamese local metric "
+        "(local_metric.arch='siamese')")
   return model
 
 
