@@ -8,18 +8,20 @@ import os
 import jax
 import pytest
 
+from p2v_jax import files
+
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Implicit rank promotion hides shape bugs; make it an error in every test.
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # Compiled executables are reused across test runs (the folder is ignored by
-# git); a cache hit still goes through tracing, so compile counting below is
-# unaffected.
-jax.config.update("jax_compilation_cache_dir",
-                  os.path.join(REPO_ROOT, ".jax_cache"))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# git), in this process, in the pipeline runs (which turn the cache on
+# themselves) and in the binaries the tests start (they inherit the
+# variable); a cache hit still goes through tracing, so compile counting
+# below is unaffected.
+os.environ[files.COMPILE_CACHE_ENV] = os.path.join(REPO_ROOT, ".jax_cache")
+files.enable_compile_cache()
 
 
 class _CompileRecorder(logging.Handler):

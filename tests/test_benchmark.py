@@ -52,7 +52,7 @@ def _image_data_config(settings):
 
 
 @pytest.fixture(scope="module")
-def entries():
+def entries():  # used by slow tests only
   settings = smoke_settings()
   dataset = common.make_dataset(common.nav_data_config(
       settings.layout, SMOKE_N // 10, settings.seed))
@@ -65,11 +65,13 @@ def _by_name(entries):
   return {e["name"]: e for e in entries}
 
 
+@pytest.mark.slow
 def test_every_required_entry_once(entries):
   names = [e["name"] for e in entries]
   assert sorted(names) == sorted(ALL_NAMES)
 
 
+@pytest.mark.slow
 def test_numbers_are_finite_and_positive(entries):
   for entry in entries:
     assert entry["device"] == jax.devices()[0].platform
@@ -82,6 +84,7 @@ def test_numbers_are_finite_and_positive(entries):
         assert value > 0, (entry["name"], key, value)
 
 
+@pytest.mark.slow
 def test_required_fields(entries):
   e = _by_name(entries)
   assert e["matmul_f32"]["n"] == 2048
@@ -107,6 +110,7 @@ def test_required_fields(entries):
       / greedy["seconds_per_query"])
 
 
+@pytest.mark.slow
 def test_graph_build_fields(entries):
   build = _by_name(entries)["graph_build"]
   assert (build["n"], build["num_candidates"], build["num_neighbors"]) == (
@@ -201,6 +205,7 @@ def test_markdown_reports_early_dijkstra():
   assert "40x faster than the full scipy Dijkstra, 12.5x" in text
 
 
+@pytest.mark.slow
 def test_image_fields(entries):
   e = _by_name(entries)
   render = e["render_image"]
@@ -263,6 +268,7 @@ def test_bench_render_from_a_caller_timing():
   assert (entry["n"], entry["wall_s"], entry["setup_s"]) == (200, 0.8, 0.1)
 
 
+@pytest.mark.slow
 def test_json_and_table(entries):
   json.dumps(entries, allow_nan=False)
   table = benchmark.format_table(entries)
@@ -278,6 +284,7 @@ def test_time_chunks_threads_state():
   assert first > 0 and steady > 0 and compile_s >= 0
 
 
+@pytest.mark.slow
 def test_binary_writes_json_list(tmp_path):
   out = tmp_path / "bench.json"
   # The tests' settings in the child too: strict rank promotion, and the

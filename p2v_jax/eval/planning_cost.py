@@ -308,10 +308,11 @@ def _searches(csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
     h = np.linalg.norm(emb - emb[g], axis=1)
     h_astar = graph_search.region_heuristic(emb, g, region, scale)
     for m, fn in (
-        ("plan2vec_greedy",
-         lambda: graph_search.greedy_descent(csr, s, region, h, horizon)),
-        ("astar_phi", lambda: graph_search.astar(csr, s, region, h_astar)),
-        ("dijkstra", lambda: graph_search.astar(csr, s, region))):
+        ("plan2vec_greedy", functools.partial(
+            graph_search.greedy_descent, csr, s, region, h, horizon)),
+        ("astar_phi", functools.partial(graph_search.astar, csr, s, region,
+                                        h_astar)),
+        ("dijkstra", functools.partial(graph_search.astar, csr, s, region))):
       t0 = time.perf_counter()
       results[m].append(fn())
       seconds[m] += time.perf_counter() - t0
@@ -441,8 +442,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
   out = []
   for edge_cost in dict.fromkeys(r.get("edge_cost", "score") for r in rows):
     out += [f"{edge_cost} edge costs:", "",
-            "| nodes | method | nodes expanded / query | seconds / query | "
-            "hops | path cost | path cost / Dijkstra's | success |",
+            ("| nodes | method | nodes expanded / query | seconds / query | "
+             "hops | path cost | path cost / Dijkstra's | success |"),
             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
       if r.get("edge_cost", "score") != edge_cost:
