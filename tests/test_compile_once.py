@@ -15,12 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm
 from p2v_jax import neighbors
 from p2v_jax import nets
 from p2v_jax import plan2vec
 from p2v_jax import planning
+from test_plan2vec import line_graph
 
 
 def state_metric(obs, seed=0):
@@ -38,14 +38,6 @@ def embedding_net(obs, seed=0):
                                        latent=4, rngs=rngs), seed)
 
 
-def line_graph(n, cost=1.0):
-  """Node i has edges to i - 1 and i + 1; padded slots point at i."""
-  nodes = np.arange(n)
-  valid = np.stack([nodes > 0, nodes < n - 1], axis=1)
-  idx = np.where(valid, np.stack([nodes - 1, nodes + 1], axis=1),
-                 nodes[:, None]).astype(np.int32)
-  score = np.full((n, 2), cost, np.float32)
-  return graph_lib.from_neighbors(idx, score, valid, min_cost=0.05)
 
 
 def scaled(params, factor):
