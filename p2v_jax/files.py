@@ -80,15 +80,19 @@ def savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
 
 
 def reuse_or_run(path: str | os.PathLike, run: Callable[[], Any],
-                 is_current: Callable[[Any], bool] | None = None) -> Any:
+                 is_current: Callable[[Any], bool] | None = None,
+                 write: bool = True) -> Any:
   """The JSON result at `path` if it exists (and `is_current(result)`
-  accepts it), else `run()`, written to `path` atomically and returned."""
+  accepts it), else `run()`, written to `path` atomically (unless `write`
+  is False: `run` writes it itself, as a pipeline run writes its
+  results.json) and returned."""
   if os.path.exists(path):
     result = read_json(path)
     if is_current is None or is_current(result):
       return result
   result = run()
-  write_json(path, result)
+  if write:
+    write_json(path, result)
   return result
 
 

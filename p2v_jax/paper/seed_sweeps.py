@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import json
+import functools
 import os
 from typing import Any
 
@@ -33,14 +34,6 @@ def apply_overrides(config: ml_collections.ConfigDict,
       raise ValueError(f"override {item!r}: unknown config key {key!r}")
     node[leaf] = type(node[leaf])(value) if not isinstance(
         node[leaf], tuple) else tuple(value)
-
-
-def read_results(workdir: str) -> dict[str, Any] | None:
-  path = os.path.join(workdir, "results.json")
-  if not os.path.exists(path):
-    return None
-  with open(path) as f:
-    return json.load(f)
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -105,10 +98,11 @@ def run_sweep(sweep: ml_collections.ConfigDict, workdir: str, get_config,
       apply_overrides(config, list(sweep.overrides))
       name = (arg or sweep.module).replace(",", "_")
       run_dir = os.path.join(workdir, name + sweep.tag, f"seed{seed}")
-      results = read_results(run_dir)
-      if results is None:
-        results = pipeline.train_and_evaluate(config, run_dir, make_dataset,
-                                              make_heldout=make_heldout)
+      results = files.reuse_or_run(
+          os.path.join(run_dir, "results.json"),
+          functools.partial(pipeline.train_and_evaluate, config, run_dir,
+                            make_dataset, make_heldout=make_heldout),
+          write=False)
       rows.append(dict(results, config=name, tag=sweep.tag))
       log(f"{name}{sweep.tag} seed {seed}: success "
           f"{results['success_rate']:.3f} path_ratio "

@@ -21,7 +21,6 @@ trainer come in as callables: this package never imports mujoco.
 from __future__ import annotations
 
 from collections.abc import Callable
-import json
 import os
 import shutil
 import sys
@@ -47,13 +46,6 @@ class StaleCellError(ValueError):
 
 def _log(msg: str) -> None:
   print(f"[table1] {msg}", file=sys.stderr, flush=True)
-
-
-def _read_json(path: str):
-  if not os.path.exists(path):
-    return None
-  with open(path) as f:
-    return json.load(f)
 
 
 class Suite:
@@ -116,19 +108,26 @@ class Suite:
 
   def pipeline_run(self, config, workdir: str, label: str) -> dict[str, Any]:
     path = os.path.join(workdir, "results.json")
-    done = _read_json(path)
-    if done is not None and self.reusable(done, path, config, (workdir,)):
-      _log(f"{label}: done before (success {done['success_rate']:.3f})")
-      return done
-    t0 = time.perf_counter()
-    _log(f"{label}: running ...")
-    results = pipeline.train_and_evaluate(config, workdir, self.make_dataset,
-                                          make_heldout=self.make_heldout)
-    self.fresh.add(path)
-    _log(f"{label}: success {results['success_rate']:.3f} in "
-         f"{time.perf_counter() - t0:.0f}s (suite "
-         f"{time.perf_counter() - self.start:.0f}s)")
-    return results
+
+    def run():
+      t0 = time.perf_counter()
+      _log(f"{label}: running ...")
+      results = pipeline.train_and_evaluate(
+          config, workdir, self.make_dataset, make_heldout=self.make_heldout)
+      self.fresh.add(path)
+      _log(f"{label}: success {results['success_rate']:.3f} in "
+           f"{time.perf_counter() - t0:.0f}s (suite "
+           f"{time.perf_counter() - self.start:.0f}s)")
+      return results
+
+    def is_current(done):
+      if not self.reusable(done, path, config, (workdir,)):
+        return False
+      if path not in self.fresh:
+        _log(f"{label}: done before (success {done['success_rate']:.3f})")
+      return True
+
+    return files.reuse_or_run(path, run, is_current, write=False)
 
   def main_cells(self) -> list[dict[str, Any]]:
     s = self.spec
@@ -150,20 +149,19 @@ class Suite:
     options = dict(self.spec.dqn_options)
     config = dict(layout=layout, n_rollouts=n_rollouts, seed=seed, obs=obs,
                   **options)
-    done = _read_json(path)
-    if done is not None and self.reusable(done, path, config, (folder,)):
-      return done
-    t0 = time.perf_counter()
-    _log(f"dqn {name}: running ...")
-    row = self.dqn_fn(layout, n_rollouts, seed, folder, obs=obs, **options)
-    row = dict(row, domain=layout, n_rollouts=n_rollouts, seed=seed,
-               obs=obs, seconds=round(time.perf_counter() - t0, 1),
-               **files.provenance(config))
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    table_lib.dump(path, row)
-    self.fresh.add(path)
-    _log(f"dqn {name}: success {row['success_rate']:.3f}")
-    return row
+
+    def run():
+      t0 = time.perf_counter()
+      _log(f"dqn {name}: running ...")
+      row = self.dqn_fn(layout, n_rollouts, seed, folder, obs=obs, **options)
+      self.fresh.add(path)
+      _log(f"dqn {name}: success {row['success_rate']:.3f}")
+      return dict(row, domain=layout, n_rollouts=n_rollouts, seed=seed,
+                  obs=obs, seconds=round(time.perf_counter() - t0, 1),
+                  **files.provenance(config))
+
+    return files.reuse_or_run(
+        path, run, lambda done: self.reusable(done, path, config, (folder,)))
 
   def dqn_cells(self) -> list[dict[str, Any]]:
     """DQN with as many env steps as the dataset has frames, per (layout,
@@ -212,7 +210,8 @@ class Suite:
     `spec.cost_edges`; returns the rows of the first."""
     s = self.spec
     all_path = os.path.join(self.workdir, "planning_cost_all.json")
-    rows = [r for r in _read_json(all_path) or [] if "edge_cost" in r]
+    found = files.read_json(all_path) if os.path.exists(all_path) else []
+    rows = [r for r in found if "edge_cost" in r]
     config = self.config("open_room", "state", s.seeds[0])
     run_dir = os.path.join(self.workdir, "runs", "open_room_state",
                            f"seed{s.seeds[0]}")
