@@ -10,7 +10,7 @@ import numpy as np
 import optax
 import pytest
 
-from p2v_jax.baselines import dqn
+from p2v_jax.baselines import dqn_agent
 from p2v_jax import nets
 from p2v_jax import training
 from p2v_jax.metric_writer import MetricWriter
@@ -82,21 +82,21 @@ def test_td_target_by_hand():
   r = jnp.array([-1.0, -1.0, -1.0])
   discount = jnp.array([gamma, 0.0, gamma])
   q_t = jnp.array([[1.0, -2.0, 0.5], [5.0, 7.0, 9.0], [-3.0, -4.0, -5.0]])
-  target = jax.vmap(dqn.td_target)(r, discount, q_t)
+  target = jax.vmap(dqn_agent.td_target)(r, discount, q_t)
   # -1 + 0.98 * 1 = -0.02; terminal: -1; -1 + 0.98 * (-3) = -3.94.
   np.testing.assert_allclose(target, [-0.02, -1.0, -3.94], rtol=1e-6)
   q_tm1 = jnp.array([[0.0, 0.5, 0.0], [-2.0, 0.0, 0.0], [0.0, 0.0, -4.0]])
   a_tm1 = jnp.array([1, 0, 2])
-  error = jax.vmap(dqn.q_learning_error)(q_tm1, a_tm1, r, discount, q_t)
+  error = jax.vmap(dqn_agent.q_learning_error)(q_tm1, a_tm1, r, discount, q_t)
   # -0.02 - 0.5; -1 - (-2); -3.94 - (-4).
   np.testing.assert_allclose(error, [-0.52, 1.0, 0.06], rtol=1e-5,
                              atol=1e-6)
   # The target is under stop_gradient: no gradient reaches q_t.
-  grad_q_t = jax.grad(lambda q: jnp.sum(jax.vmap(dqn.q_learning_error)(
+  grad_q_t = jax.grad(lambda q: jnp.sum(jax.vmap(dqn_agent.q_learning_error)(
       q_tm1, a_tm1, r, discount, q)))(q_t)
   np.testing.assert_array_equal(grad_q_t, 0.0)
   with pytest.raises(ValueError):
-    dqn.td_target(r, discount[0], q_t[0])
+    dqn_agent.td_target(r, discount[0], q_t[0])
 
 
 # ---------------------------------------------------------------------------
@@ -115,17 +115,17 @@ def episodes(values, horizon, lengths):
 
 
 def test_buffer_wraps_and_skips_empty_episodes():
-  buf = dqn.buffer_init(capacity=3, horizon=4, obs_dim=2)
-  buf = dqn.buffer_add(buf, *episodes([10, 11], 4, [4, 2]))
+  buf = dqn_agent.buffer_init(capacity=3, horizon=4, obs_dim=2)
+  buf = dqn_agent.buffer_add(buf, *episodes([10, 11], 4, [4, 2]))
   assert (int(buf.insert), int(buf.size)) == (2, 2)
   # 12 is empty (skipped); 13 lands in slot 2 and 14 wraps onto slot 0.
-  buf = dqn.buffer_add(buf, *episodes([12, 13, 14], 4, [0, 3, 1]))
+  buf = dqn_agent.buffer_add(buf, *episodes([12, 13, 14], 4, [0, 3, 1]))
   assert (int(buf.insert), int(buf.size)) == (1, 3)
   np.testing.assert_array_equal(buf.obs[:, 0, 0], [14, 11, 13])
   np.testing.assert_array_equal(buf.length, [1, 2, 3])
   np.testing.assert_array_equal(buf.goal[:, 0], [14, 11, 13])
   # More episodes than slots in one call: 15 -> 1 is overwritten by 18.
-  buf = dqn.buffer_add(buf, *episodes([15, 16, 17, 18], 4, [1, 2, 3, 4]))
+  buf = dqn_agent.buffer_add(buf, *episodes([15, 16, 17, 18], 4, [1, 2, 3, 4]))
   np.testing.assert_array_equal(buf.obs[:, 0, 0], [17, 18, 16])
   np.testing.assert_array_equal(buf.length, [3, 4, 2])
   assert (int(buf.insert), int(buf.size)) == (2, 3)
@@ -133,19 +133,19 @@ def test_buffer_wraps_and_skips_empty_episodes():
 
 def test_future_index_by_hand():
   # t = 1 in an episode of 4 transitions: the future states are 2, 3, 4.
-  got = [int(dqn.future_index(jnp.float32(u), jnp.int32(1), jnp.int32(4)))
+  got = [int(dqn_agent.future_index(jnp.float32(u), jnp.int32(1), jnp.int32(4)))
          for u in (0.0, 0.34, 0.67, 0.999)]
   assert got == [2, 3, 4, 4]
   # the last transition can only take its own next state
-  assert int(dqn.future_index(jnp.float32(0.9), jnp.int32(3),
+  assert int(dqn_agent.future_index(jnp.float32(0.9), jnp.int32(3),
                               jnp.int32(4))) == 4
 
 
 def test_her_relabelling_takes_future_states_of_the_same_episode():
-  buf = dqn.buffer_init(capacity=4, horizon=5, obs_dim=2)
-  buf = dqn.buffer_add(buf, *episodes([0, 1, 2], 5, [3, 1, 5]))
+  buf = dqn_agent.buffer_init(capacity=4, horizon=5, obs_dim=2)
+  buf = dqn_agent.buffer_add(buf, *episodes([0, 1, 2], 5, [3, 1, 5]))
   key = jax.random.key(0)
-  batch = dqn.sample_batch(key, buf, 2000, her_fraction=1.0)
+  batch = dqn_agent.sample_batch(key, buf, 2000, her_fraction=1.0)
   ep, t, gt = map(np.asarray, (batch.episode, batch.t, batch.goal_t))
   length = np.array([3, 1, 5, 0])[ep]
   assert set(ep) == {0, 1, 2}  # the empty slot 3 is never drawn
@@ -158,7 +158,7 @@ def test_her_relabelling_takes_future_states_of_the_same_episode():
   assert set(gt[(ep == 2) & (t == 0)]) == {1, 2, 3, 4, 5}
   # transitions are uniform: episode 2 holds 5 of the 9
   assert abs(np.mean(ep == 2) - 5 / 9) < 0.05
-  plain = dqn.sample_batch(key, buf, 500, her_fraction=0.0)
+  plain = dqn_agent.sample_batch(key, buf, 500, her_fraction=0.0)
   np.testing.assert_array_equal(plain.goal_t, -1)
   np.testing.assert_array_equal(
       plain.goal, np.stack([plain.episode, -np.ones(500)], -1))
@@ -170,20 +170,20 @@ def test_her_relabelling_takes_future_states_of_the_same_episode():
 
 def test_update_chunk_does_not_recompile(compile_log):
   net, params = nets.init_network(
-      lambda rngs: dqn.QNetwork(2, 8, np.zeros(2), np.ones(2), hidden=(16,),
+      lambda rngs: dqn_agent.QNetwork(2, 8, np.zeros(2), np.ones(2), hidden=(16,),
                                 rngs=rngs), 0)
   optimizer = optax.adam(1e-3)
-  chunk = dqn.make_update_chunk(
+  chunk = dqn_agent.make_update_chunk(
       net, optimizer, grid_reached, batch_size=32, gamma=0.98,
       her_fraction=0.5, target_tau=0.1, huber_delta=1.0, updates_per_call=4,
       seed=0)
-  buf = dqn.buffer_add(dqn.buffer_init(8, 5, 2),
+  buf = dqn_agent.buffer_add(dqn_agent.buffer_init(8, 5, 2),
                        *episodes([0, 1, 2], 5, [3, 1, 5]))
   state = training.init_state(params, optimizer, with_target=True)
   with compile_log() as first:
     state, _ = chunk(state, buf)
   assert "jit(chunk)" in first
-  buf = dqn.buffer_add(buf, *episodes([3, 4, 5], 5, [2, 2, 2]))
+  buf = dqn_agent.buffer_add(buf, *episodes([3, 4, 5], 5, [2, 2, 2]))
   with compile_log() as second:
     state, metrics = chunk(state, buf)
   assert second == []
@@ -193,17 +193,17 @@ def test_update_chunk_does_not_recompile(compile_log):
 
 
 def test_dqn_learns_the_grid_and_is_deterministic():
-  q, log = dqn.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=2000,
+  q, log = dqn_agent.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=2000,
                          seed=0, **GRID_KW)
   assert log[-1]["env_steps"] == 2000
   assert sum(1 for _ in log) > 0 and all(np.isfinite(r.get("dqn/loss", 0.0))
                                          for r in log)
-  learned = dqn.evaluate_dqn(GridEnv(100, seed=5), q, episodes=300,
+  learned = dqn_agent.evaluate_dqn(GridEnv(100, seed=5), q, episodes=300,
                              horizon=8, seed=7)
   chance = random_success_rate(300, horizon=8, seed=7)
   assert learned > 0.9 and learned > chance + 0.4, (learned, chance)
   # same seed (and same env seed) -> the same parameters, bit for bit
-  q_again, _ = dqn.train_dqn(GridEnv(8, seed=0), grid_reached,
+  q_again, _ = dqn_agent.train_dqn(GridEnv(8, seed=0), grid_reached,
                              env_steps=2000, seed=0, **GRID_KW)
   for a, b in zip(jax.tree_util.tree_leaves(q.params),
                   jax.tree_util.tree_leaves(q_again.params)):
@@ -211,34 +211,34 @@ def test_dqn_learns_the_grid_and_is_deterministic():
 
 
 def test_evaluate_dqn_on_given_pairs_pads_the_last_batch():
-  q, _ = dqn.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
+  q, _ = dqn_agent.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
                        seed=0, **GRID_KW)
   starts = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [4, 4]], np.float32)
   goals = starts.copy()
   goals[[1, 3]] = [[6, 6], [0, 6]]  # two far goals, three already reached
   # horizon 0: only the pairs that start inside the goal succeed; 5 pairs on
   # 4 envs, so the padded slot of the second batch must not count
-  rate = dqn.evaluate_dqn(GridEnv(4, seed=1), q, horizon=0, starts=starts,
+  rate = dqn_agent.evaluate_dqn(GridEnv(4, seed=1), q, horizon=0, starts=starts,
                           goals=goals)
   assert rate == pytest.approx(3 / 5)
   with pytest.raises(ValueError, match="both"):
-    dqn.evaluate_dqn(GridEnv(4, seed=1), q, starts=starts)
+    dqn_agent.evaluate_dqn(GridEnv(4, seed=1), q, starts=starts)
 
 
 def test_evaluate_dqn_compiles_its_acting_function_once(compile_log):
-  q, _ = dqn.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
+  q, _ = dqn_agent.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=50,
                        seed=0, **GRID_KW)
   with compile_log() as first:
-    dqn.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=0)
+    dqn_agent.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=0)
   with compile_log() as second:
-    dqn.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=1)
+    dqn_agent.evaluate_dqn(GridEnv(4, seed=1), q, episodes=8, horizon=4, seed=1)
   assert any("epsilon_greedy" in name for name in first), first
   assert not any("epsilon_greedy" in name for name in second), second
 
 
 def test_budget_is_exact_and_counts_only_taken_steps():
   env = GridEnv(8, seed=1)
-  _, log = dqn.train_dqn(env, grid_reached, env_steps=37, seed=3,
+  _, log = dqn_agent.train_dqn(env, grid_reached, env_steps=37, seed=3,
                          **GRID_KW)
   assert log[-1]["env_steps"] == 37
   assert log[-1]["updates"] <= 37
@@ -246,7 +246,7 @@ def test_budget_is_exact_and_counts_only_taken_steps():
 
 def test_rounds_are_written_and_a_nan_loss_stops(tmp_path):
   path = tmp_path / "metrics.jsonl"
-  _, log = dqn.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=120,
+  _, log = dqn_agent.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=120,
                          seed=3, writer=MetricWriter(path), **GRID_KW)
   with open(path) as f:
     rows = [json.loads(line) for line in f]
@@ -255,7 +255,7 @@ def test_rounds_are_written_and_a_nan_loss_stops(tmp_path):
   assert rows[-1]["dqn/loss"] == log[-1]["dqn/loss"]
   # an infinite learning rate makes the parameters, then the loss, NaN
   with pytest.raises(FloatingPointError, match="dqn/loss"):
-    dqn.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=400, seed=3,
+    dqn_agent.train_dqn(GridEnv(8, seed=1), grid_reached, env_steps=400, seed=3,
                   **dict(GRID_KW, learning_rate=float("inf")))
 
 

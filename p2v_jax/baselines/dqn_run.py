@@ -9,7 +9,7 @@ import numpy as np
 
 from p2v_jax import neighbors
 from p2v_jax import pipeline
-from p2v_jax.baselines import dqn
+from p2v_jax.baselines import dqn_agent
 from p2v_jax.data.sources import make_dataset
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax.metric_writer import MetricWriter
@@ -69,7 +69,7 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
       return nav_env.NavEnv(layout, batch, env_seed, success_radius=radius)
 
   train_env = make_env(num_envs, 10_000 + seed)
-  q, log = dqn.train_dqn(train_env, reached,
+  q, log = dqn_agent.train_dqn(train_env, reached,
                          env_steps=env_steps, seed=seed,
                          updates_per_step=updates_per_step, quiet=not smoke)
   eval_env = make_env(episodes, 0)
@@ -77,10 +77,10 @@ def dqn_run(layout: str, n_rollouts: int, seed: int, workdir: str, *,
   # true positions of the pair's nodes (ground truth, for evaluation only)
   pairs = evaluation.evaluation_pairs(config.eval, ds, ds.pos, radius)
   pairs = pairs[:episodes]
-  success = dqn.evaluate_dqn(eval_env, q, horizon=config.eval.horizon,
+  success = dqn_agent.evaluate_dqn(eval_env, q, horizon=config.eval.horizon,
                              starts=ds.pos[pairs[:, 0]],
                              goals=ds.pos[pairs[:, 1]])
-  free_space = dqn.evaluate_dqn(eval_env, q, episodes=episodes,
+  free_space = dqn_agent.evaluate_dqn(eval_env, q, episodes=episodes,
                                 horizon=config.eval.horizon,
                                 seed=config.eval.seed)
   for env in (train_env, eval_env):
