@@ -192,6 +192,7 @@ def test_update_chunk_does_not_recompile(compile_log):
   assert all(np.isfinite(float(v)) for v in metrics.values())
 
 
+@pytest.mark.slow
 def test_dqn_learns_the_grid_and_is_deterministic():
   q, log = dqn_agent.train_dqn(GridEnv(8, seed=0), grid_reached, env_steps=2000,
                          seed=0, **GRID_KW)

@@ -38,6 +38,7 @@ def image_result():
                             seed=0)
 
 
+@pytest.mark.slow
 def test_image_vae_learns_and_has_the_right_shapes(image_result):
   obs, result = image_result
   assert result.kind == "image" and result.obs_shape == (64, 64)
@@ -55,6 +56,7 @@ def test_image_vae_learns_and_has_the_right_shapes(image_result):
   assert len(result.holdout_idx) == 40
 
 
+@pytest.mark.slow
 def test_encode_all_pads_without_recompiling(image_result, compile_log):
   obs, result = image_result
   first = vae.encode_all(result, obs[:300], chunk=128)
@@ -68,6 +70,7 @@ def test_encode_all_pads_without_recompiling(image_result, compile_log):
   np.testing.assert_allclose(second, first[:201], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_state_vae_latent_is_monotonic_in_position():
   states, u = line_states(2000)
   result = vae.train_vae(states, seed=0)
@@ -82,6 +85,7 @@ def test_state_vae_latent_is_monotonic_in_position():
   assert vae.samples(result, 4).shape == (4, 3)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_encodings():
   states, _ = line_states(500)
   kw = dict(steps=400, steps_per_call=200)
