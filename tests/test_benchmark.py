@@ -197,7 +197,7 @@ def test_markdown_reports_early_dijkstra():
               success_rate=1.0)
   rows = [dict(base, method="plan2vec_greedy", speedup_vs_dijkstra_full=40.0,
                speedup_vs_dijkstra_early=12.5),
-          dict(base, method="dijkstra", seconds_per_query_early_scipy=2e-3,
+          dict(base, method="sptm_full", seconds_per_query_early_scipy=2e-3,
                seconds_per_query_early_python=9e-3,
                early_scipy_calls_per_query=4.0)]
   text = planning_cost.markdown(rows)

@@ -219,3 +219,10 @@ def test_success_by_plan_length():
       {"min_hops": 0, "max_hops": 2, "episodes": 1, "success_rate": 1.0},
       {"min_hops": 2, "max_hops": 4, "episodes": 2, "success_rate": 0.5},
       {"min_hops": 8, "max_hops": 16, "episodes": 1, "success_rate": 1.0}]
+
+
+def test_older_planning_cost_rows_get_the_full_search_name():
+  rows = [{"method": "dijkstra", "nodes": 10}, {"method": "astar_phi"}]
+  renamed = planning_cost.renamed_rows(rows)
+  assert [r["method"] for r in renamed] == ["sptm_full", "astar_phi"]
+  assert renamed[0]["nodes"] == 10 and rows[0]["method"] == "dijkstra"

@@ -88,7 +88,7 @@ def test_table1_smoke_end_to_end(tmp_path):
   cost = json.loads((out / "planning_cost.json").read_text())
   assert {(r["nodes"], r["method"]) for r in cost} == {
       (n, m) for n in (300, 600)
-      for m in ("plan2vec_greedy", "astar_phi", "dijkstra")}
+      for m in ("plan2vec_greedy", "astar_phi", "sptm_full")}
   assert {r["edge_cost"] for r in cost} == {"unit"}
   every = json.loads((out / "planning_cost_all.json").read_text())
   assert {r["edge_cost"] for r in every} == {"unit", "score"}

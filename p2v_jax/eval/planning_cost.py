@@ -17,8 +17,10 @@ per query, three planners:
   fitted to its own training graph, so on a graph of another density its
   distances are off by a factor; unscaled Phi (alpha = 1) and the provably
   consistent alpha are reported in the same row;
-- `dijkstra`: the same search with no heuristic; its time is scipy's
+- `sptm_full`: full search, Dijkstra (the same search with no heuristic;
+  the name of the full-search baseline everywhere); its time is scipy's
   single-source Dijkstra on a prebuilt CSR, its count from graph_search.
+  Rows of older runs named it `dijkstra` (`renamed_rows` renames them).
 
 Each graph is searched under two edge costs (`with_edge_cost`): "unit" (one
 per edge: path cost = path length in hops, so Dijkstra returns the shortest
@@ -48,7 +50,7 @@ from p2v_jax import plan2vec as p2v_lib
 from p2v_jax import planning
 from p2v_jax.data.dataset import TrajectoryDataset
 
-METHODS = ("plan2vec_greedy", "astar_phi", "dijkstra")
+METHODS = ("plan2vec_greedy", "astar_phi", "sptm_full")
 
 
 @functools.partial(jax.jit, static_argnames=("max_steps",))
@@ -312,11 +314,11 @@ def _searches(csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
             graph_search.greedy_descent, csr, s, region, h, horizon)),
         ("astar_phi", functools.partial(graph_search.astar, csr, s, region,
                                         h_astar)),
-        ("dijkstra", functools.partial(graph_search.astar, csr, s, region))):
+        ("sptm_full", functools.partial(graph_search.astar, csr, s, region))):
       t0 = time.perf_counter()
       results[m].append(fn())
       seconds[m] += time.perf_counter() - t0
-  optimal = np.array([r.cost for r in results["dijkstra"]])
+  optimal = np.array([r.cost for r in results["sptm_full"]])
   unscaled = _astar_runs(csr, emb, pairs, regions, 1.0)
   consistent = _astar_runs(csr, emb, pairs, regions, calibration[0]["scale"])
   astar_extra = {
@@ -376,11 +378,11 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
     results, seconds, astar_extra = _searches(
         csr, emb, pairs, regions, calib_pairs, calib_regions, horizon,
         path_tolerance, log)
-    dijkstra = _dijkstra_timings(mat, pairs, regions, results["dijkstra"])
+    dijkstra = _dijkstra_timings(mat, pairs, regions, results["sptm_full"])
     scipy_seconds = dijkstra["full"]
     ok = {m: np.array([np.isfinite(r.cost) for r in results[m]])
           for m in METHODS}
-    common = ok["plan2vec_greedy"] & ok["astar_phi"] & ok["dijkstra"]
+    common = ok["plan2vec_greedy"] & ok["astar_phi"] & ok["sptm_full"]
     by = {}
     for m in METHODS:
       hops = np.array([r.hops for r in results[m]], float)
@@ -390,7 +392,7 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
                                                for r in results[m]])),
           "seconds_per_query": {"plan2vec_greedy": greedy["seconds_per_query"],
                                 "astar_phi": seconds[m] / queries,
-                                "dijkstra": scipy_seconds}[m],
+                                "sptm_full": scipy_seconds}[m],
           "seconds_per_query_python_search": seconds[m] / queries,
           "path_cost": float(np.mean([r.cost for r, k in
                                       zip(results[m], ok[m]) if k]))
@@ -402,9 +404,9 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
           "edges": int(mat.nnz), "graph_build_seconds": build_seconds}
     by["plan2vec_greedy"].update(greedy, timing_queries=timing_queries)
     by["astar_phi"].update(astar_extra)
-    early = {"scipy": dijkstra["early"], "python": seconds["dijkstra"]
+    early = {"scipy": dijkstra["early"], "python": seconds["sptm_full"]
              / queries}  # the counted search stops at the region too
-    by["dijkstra"].update(
+    by["sptm_full"].update(
         seconds_per_query_full_scipy=scipy_seconds,
         seconds_per_query_early_scipy=early["scipy"],
         seconds_per_query_early_python=early["python"],
@@ -429,12 +431,19 @@ def measure(config, run, ds: TrajectoryDataset, *, queries: int,
         f"greedy {by['plan2vec_greedy']['expanded_per_query']:.0f} / A* "
         f"{by['astar_phi']['expanded_per_query']:.0f} (path cost x"
         f"{by['astar_phi']['path_cost_ratio']:.3f}) / Dijkstra "
-        f"{by['dijkstra']['expanded_per_query']:.0f}; s/query greedy "
+        f"{by['sptm_full']['expanded_per_query']:.0f}; s/query greedy "
         f"{greedy['seconds_per_query']:.2e} (jit walk "
         f"{greedy['seconds_per_query_jit_walk']:.2e}) vs scipy Dijkstra "
         f"{scipy_seconds:.2e}, stopped at the goal {early['scipy']:.2e} "
         f"(heapq {early['python']:.2e})")
   return rows
+
+
+def renamed_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+  """Rows of older runs with their full-search method `dijkstra` named
+  `sptm_full`, as every row is now."""
+  return [dict(r, method="sptm_full") if r.get("method") == "dijkstra"
+          else r for r in rows]
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -452,7 +461,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
       if "seconds_per_query_jit_walk" in r:
         seconds += f" (jit walk {r['seconds_per_query_jit_walk']:.1e})"
       ratio = {"astar_phi": f"{r.get('path_cost_ratio', float('nan')):.3f}",
-               "dijkstra": "1"}.get(r["method"], "—")
+               "sptm_full": "1"}.get(r["method"], "—")
       fmt = lambda v: "—" if v is None else f"{v:.1f}"
       out.append(f"| {r['nodes']} | {r['method']} | "
                  f"{r['expanded_per_query']:.0f} | {seconds} | "

@@ -175,7 +175,7 @@ def bench_planning_cost(settings: Any, get_nav_config: Callable[[str], Any],
     keys = {"plan2vec_greedy": ("seconds_per_query",
                                 "speedup_vs_dijkstra_full",
                                 "speedup_vs_dijkstra_early"),
-            "dijkstra": ("seconds_per_query_full_scipy",
+            "sptm_full": ("seconds_per_query_full_scipy",
                          "seconds_per_query_early_scipy",
                          "seconds_per_query_early_python",
                          "expanded_per_query")}.get(r["method"], ())

@@ -210,7 +210,8 @@ class Suite:
     `spec.cost_edges`; returns the rows of the first."""
     s = self.spec
     all_path = os.path.join(self.workdir, "planning_cost_all.json")
-    found = files.read_json(all_path) if os.path.exists(all_path) else []
+    found = (planning_cost.renamed_rows(files.read_json(all_path))
+             if os.path.exists(all_path) else [])
     rows = [r for r in found if "edge_cost" in r]
     config = self.config("open_room", "state", s.seeds[0])
     run_dir = os.path.join(self.workdir, "runs", "open_room_state",

@@ -83,7 +83,7 @@ def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
   path length over Dijkstra's for each heuristic scale tried."""
   fig = canvas.new_figure(figsize=(13, 3.6))
   axes = fig.subplots(1, 3)
-  for method in ("plan2vec_greedy", "astar_phi", "dijkstra"):
+  for method in ("plan2vec_greedy", "astar_phi", "sptm_full"):
     sel = sorted((r for r in rows if r["method"] == method),
                  key=lambda r: r["nodes"])
     if not sel:
@@ -100,20 +100,20 @@ def planning_cost(path: str, rows: list[dict[str, Any]]) -> None:
     ax.set_xlabel("graph nodes")
     ax.set_ylabel(label)
     ax.legend(fontsize=8)
-  axes[1].set_title("greedy: one walk per query; dijkstra: scipy",
+  axes[1].set_title("greedy: one walk per query; sptm_full: scipy Dijkstra",
                     fontsize=8)
   astar = [r for r in rows if r["method"] == "astar_phi"
            and r.get("calibration")]
   if astar:
     big = max(astar, key=lambda r: r["nodes"])
-    dij = next(r for r in rows if r["method"] == "dijkstra"
+    dij = next(r for r in rows if r["method"] == "sptm_full"
                and r["nodes"] == big["nodes"])
     cal = sorted(big["calibration"], key=lambda c: c["scale"])
     ax = axes[2]
     ax.plot([c["path_cost_ratio"] for c in cal],
             [c["expanded_per_query"] for c in cal], "o-",
             label="A*, heuristic scale grid")
-    ax.plot([1.0], [dij["expanded_per_query"]], "s", label="dijkstra")
+    ax.plot([1.0], [dij["expanded_per_query"]], "s", label="sptm_full (Dijkstra)")
     ax.axvline(1.0 + big["path_tolerance"], color="0.6", ls="--", lw=1,
                label=f"tolerance {big['path_tolerance']:.0%}")
     ax.set_yscale("log")
