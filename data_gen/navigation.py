@@ -114,10 +114,7 @@ def build_mjcf(layout: layouts_lib.Layout) -> str:
   inner = [(f"wall_{i}", tuple(center), tuple(half))
            for i, (center, half) in enumerate(layout.walls)]
 
-  def grey(level):
-    value = f"{level / 255:.6f}"
-    return f"{value} {value} {value} 1"
-
+  grey = render_lib.grey_rgba
   def box(name, center, half, wall_class):
     return (f'    <geom name="{name}" class="{wall_class}" '
             f'pos="{center[0]:.6g} {center[1]:.6g} {wall_z:.6g}" '
@@ -150,11 +147,9 @@ def build_mjcf(layout: layouts_lib.Layout) -> str:
     </default>
   </default>
   <worldbody>
-    <camera name="{CAMERA}" pos="0 0 {CAMERA_HEIGHT}" xyaxes="1 0 0 0 1 0"
-            projection="orthographic" fovy="{2 * CAMERA_VIEW_HALF:.6g}"/>
-    <geom name="floor" type="box" pos="0 0 -{FLOOR_HALF_THICKNESS}"
-          size="{border_long} {border_long} {FLOOR_HALF_THICKNESS}"
-          contype="0" conaffinity="0" rgba="{grey(FLOOR_LEVEL)}"/>
+{render_lib.top_down_camera_and_floor(
+    CAMERA, CAMERA_HEIGHT, CAMERA_VIEW_HALF, border_long,
+    FLOOR_HALF_THICKNESS, FLOOR_LEVEL)}
 {walls_xml}
     <body name="agent" pos="0 0 {WALL_HALF_HEIGHT}">
       <joint name="x" axis="1 0 0" {joint_attrs}/>

@@ -75,6 +75,27 @@ def rgb_to_grey(rgb: np.ndarray) -> np.ndarray:
   return luma.astype(np.uint8)
 
 
+def grey_rgba(level: int) -> str:
+  """An MJCF rgba attribute for a flat grey of `level` (0-255)."""
+  value = f"{level / 255:.6f}"
+  return f"{value} {value} {value} 1"
+
+
+def top_down_camera_and_floor(camera: str, height: float, view_half: float,
+                              floor_half: float, floor_half_thickness: float,
+                              floor_level: int) -> str:
+  """The MJCF lines every top-down scene shares: an orthographic camera
+  looking straight down from `height` over [-view_half, view_half]^2
+  (north up), and a floor box of half-size `floor_half` whose top is z = 0
+  and which collides with nothing."""
+  return f"""\
+    <camera name="{camera}" pos="0 0 {height}" xyaxes="1 0 0 0 1 0"
+            projection="orthographic" fovy="{2 * view_half:.6g}"/>
+    <geom name="floor" type="box" pos="0 0 -{floor_half_thickness}"
+          size="{floor_half} {floor_half} {floor_half_thickness}"
+          contype="0" conaffinity="0" rgba="{grey_rgba(floor_level)}"/>"""
+
+
 def open_renderer(model: mujoco.MjModel, height: int, width: int,
                   keep_skybox: bool = False) -> mujoco.Renderer:
   """An offscreen mujoco.Renderer with shadows, reflections, fog (and the

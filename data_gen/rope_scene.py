@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 # data_gen.render sets MUJOCO_GL (when unset) before importing mujoco
-from data_gen import render  # noqa: F401  pylint: disable=unused-import
+from data_gen import render as render_lib
 import mujoco  # pylint: disable=g-bad-import-order,wrong-import-order
 
 
@@ -94,10 +94,7 @@ def build_mjcf() -> str:
     The XML string; build_model compiles it and adds the bending springs.
   """
 
-  def grey(level):
-    value = f"{level / 255:.6f}"
-    return f"{value} {value} {value} 1"
-
+  grey = render_lib.grey_rgba
   border_long = BORDER_CENTER + BORDER_HALF_THICKNESS
   walls = [((0.0, BORDER_CENTER), (border_long, BORDER_HALF_THICKNESS)),
            ((0.0, -BORDER_CENTER), (border_long, BORDER_HALF_THICKNESS)),
@@ -126,11 +123,9 @@ def build_mjcf() -> str:
     <headlight ambient="1 1 1" diffuse="0 0 0" specular="0 0 0"/>
   </visual>
   <worldbody>
-    <camera name="{CAMERA}" pos="0 0 {CAMERA_HEIGHT}" xyaxes="1 0 0 0 1 0"
-            projection="orthographic" fovy="{2 * CAMERA_VIEW_HALF:.6g}"/>
-    <geom name="floor" type="box" pos="0 0 -{FLOOR_HALF_THICKNESS}"
-          size="{border_long} {border_long} {FLOOR_HALF_THICKNESS}"
-          contype="0" conaffinity="0" rgba="{grey(FLOOR_LEVEL)}"/>
+{render_lib.top_down_camera_and_floor(
+    CAMERA, CAMERA_HEIGHT, CAMERA_VIEW_HALF, border_long,
+    FLOOR_HALF_THICKNESS, FLOOR_LEVEL)}
 {wall_lines}
 {peg_lines}
     <flexcomp name="rope" type="direct" dim="1" radius="{ROPE_RADIUS}"
