@@ -30,9 +30,13 @@ flags.mark_flags_as_required(["config", "workdir"])
 def main(argv):
   del argv
   logging.set_verbosity(logging.WARNING)  # orbax logs every save at INFO
-  from p2v_jax import pipeline  # pylint: disable=import-outside-toplevel
+  config = _CONFIG.value
   try:
-    results = pipeline.train_and_evaluate(_CONFIG.value, _WORKDIR.value,
+    if config.get("family") == "ogbench":
+      return _run_ogbench(config)
+    # pylint: disable-next=import-outside-toplevel
+    from p2v_jax import pipeline
+    results = pipeline.train_and_evaluate(config, _WORKDIR.value,
                                           make_dataset,
                                           make_heldout=make_heldout)
   except (DataError, ValueError, FloatingPointError) as e:
@@ -45,6 +49,19 @@ def main(argv):
         f"{results['path_ratio']:.3f}, baselines {results['baselines']}")
   print(f"results: {os.path.join(workdir, 'results.json')}")
   print(f"figures: {os.path.join(workdir, 'figures')}")
+  return 0
+
+
+def _run_ogbench(config) -> int:
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax import ogbench_pipeline
+  results = ogbench_pipeline.train_and_evaluate(config, _WORKDIR.value)
+  low, high = results["success_ci95"]
+  print(f"{config.dataset}: success_rate {results['success_rate']:.3f} "
+        f"(95% CI {low:.3f}-{high:.3f}), per task {results['per_task']}, "
+        f"{results['timings_s']['total']:.0f} s")
+  workdir = os.path.abspath(_WORKDIR.value)
+  print(f"results: {os.path.join(workdir, 'results.json')}")
   return 0
 
 

@@ -1,0 +1,67 @@
+"""OGBench PointMaze configs: `get_config("<OGBench dataset name>[,smoke]")`.
+
+  --config=experiments/configs/ogbench.py:pointmaze-large-stitch-v0
+  --config=experiments/configs/ogbench.py:pointmaze-medium-navigate-v0,smoke
+
+The dataset is read from --config.data_path, else from OGBench's data
+directory (~/.ogbench/data/<name>.npz), else generated there by OGBench's
+recipe (data_gen/ogbench_maze.py). Learned parts start from the c_maze_state
+settings; what was changed, and on which validation data it was chosen, is
+in BUILD.md ("OGBench settings").
+"""
+
+import ml_collections
+
+from experiments.configs import nav
+
+
+def get_config(arg: str = "pointmaze-medium-navigate-v0"
+               ) -> ml_collections.ConfigDict:
+  parts = arg.split(",")
+  name, smoke = parts[0], "smoke" in parts[1:]
+  unknown = [p for p in parts[1:] if p != "smoke"]
+  bits = name.split("-")
+  if unknown or len(bits) != 4 or bits[0] != "pointmaze":
+    raise ValueError(f"config arg must be '<OGBench PointMaze dataset name>"
+                     f"[,smoke]' (e.g. pointmaze-large-stitch-v0), got "
+                     f"{arg!r}")
+  c = nav.get_config("c_maze_state")
+  for key in ("layout", "obs", "eval", "data"):
+    del c[key]
+  c.family = "ogbench"
+  c.dataset = name
+  c.data_dir = "~/.ogbench/data"  # OGBench's standard data directory
+  c.figures = False
+
+  c.data = ml_collections.ConfigDict()
+  c.data.node_stride = 10  # nodes: every 10th frame (about 2 units apart)
+  c.data.max_episodes = 0  # > 0: only the first episodes of the file
+  c.data.generate_seed = 0  # the recipe's seed when the file is generated
+
+  c.controller = ml_collections.ConfigDict()
+  c.controller.hidden = (256, 256)
+  c.controller.max_offset = 30  # target frames 1..30 ahead in training
+  c.controller.steps = 3000
+  c.controller.batch_size = 512
+  c.controller.learning_rate = 1e-3
+
+  c.agent = ml_collections.ConfigDict()
+  c.agent.mode = "greedy_then_plan"  # or "greedy", "plan"
+  c.agent.prefilter = 64  # nodes nearest in Phi, reranked by the metric
+  c.agent.lookahead = 2  # hops from the agent's node to its waypoint
+  c.agent.patience = 50  # steps without a new low of Phi distance
+
+  c.eval = ml_collections.ConfigDict()
+  c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
+  c.eval.seed_offset = 1000  # evaluation seed = seed + this
+  c.eval.validation_episodes = 50  # tuning goals: not the 5 tasks
+  c.eval.validation_seed = 4242
+
+  if smoke:
+    c.data.max_episodes = 20
+    c.local_metric.steps = 1000
+    c.plan2vec.steps = 500
+    c.controller.steps = 500
+    c.eval.episodes_per_task = 2
+    c.eval.validation_episodes = 0
+  return c

@@ -1,0 +1,200 @@
+"""A closed-loop Plan2Vec agent: localise, choose a waypoint, act.
+
+Each step, for a batch of B episodes at once (one jitted call):
+
+1. **Localise** the observation on the learned graph: the `prefilter`
+   nodes nearest in Phi, re-ranked by the local metric; the node it
+   scores closest is where the agent is. The goal is localised the same
+   way once per episode.
+2. **Waypoint**: `lookahead` hops from that node toward the goal's node,
+   either greedy on Phi (each hop the neighbour with the lowest
+   ||Phi(n) - Phi(goal)||, staying put when none is lower) or along
+   shortest paths on the learned graph (`plan_tables`: Dijkstra over the
+   learned edge costs, once per goal node, host side). Mode
+   `greedy_then_plan` is greedy until the episode stalls (its node's Phi
+   distance to the goal sets no new low for `patience` steps, tracked by
+   the caller), then plans. Once the goal's node is within the lookahead
+   the waypoint is the goal observation itself.
+3. **Act**: the inverse-dynamics controller (p2v_jax/controller.py) turns
+   (observation, waypoint) into an action.
+
+The local metric, graph and Phi are action-free; only the controller was
+trained on actions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse.csgraph
+
+from p2v_jax import graph as graph_lib
+from p2v_jax import local_metric as lm_lib
+from p2v_jax import nets
+from p2v_jax import plan2vec as p2v_lib
+from p2v_jax.graph import Graph
+
+MODES = ("greedy", "plan", "greedy_then_plan")
+
+
+@dataclasses.dataclass(frozen=True)
+class Agent:
+  """What the agent acts with; the nets are static under jit.
+
+  node_obs float32 [N, D]; node_emb float32 [N, d] = Phi(node_obs).
+  """
+
+  metric: lm_lib.LocalMetric
+  lm_params: Any
+  phi_net: nets.Network
+  phi_params: Any
+  controller_net: nets.Network
+  controller_params: Any
+  graph: Graph
+  node_obs: jax.Array
+  node_emb: jax.Array
+  prefilter: int = 64
+  lookahead: int = 2
+
+  def localise(self, obs: np.ndarray) -> np.ndarray:
+    """Nodes the observations [B, D] are at: int32 [B]."""
+    return np.asarray(_localise(self.metric, self.phi_net, self.lm_params,
+                                self.phi_params, self.node_obs,
+                                self.node_emb, jnp.asarray(obs),
+                                prefilter=self.prefilter))
+
+  def plan_tables(self, goal_nodes: np.ndarray) -> np.ndarray:
+    """next_hop int32 [B, N] toward each goal node (see `next_hops`)."""
+    return next_hops(self.graph, goal_nodes)
+
+  def act(self, obs, goal_obs, goal_nodes, tables, use_plan):
+    """One step for B episodes; see `agent_step`. Returns host arrays."""
+    out = agent_step(
+        self.metric, self.phi_net, self.controller_net, self.lm_params,
+        self.phi_params, self.controller_params, self.graph, self.node_obs,
+        self.node_emb, jnp.asarray(obs, jnp.float32),
+        jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
+        jnp.asarray(tables), jnp.asarray(use_plan),
+        prefilter=self.prefilter, lookahead=self.lookahead)
+    return jax.device_get(out)
+
+
+def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
+  """For each goal node, every node's next hop on a least-cost path to it.
+
+  Dijkstra over the reversed learned graph (edge costs `graph.cost`) from
+  each distinct goal node. Nodes that cannot reach the goal get -1 (the
+  agent then walks greedy on Phi). The goal node maps to itself.
+
+  Args:
+    graph: the learned graph, N nodes, K slots.
+    goal_nodes: int [B].
+
+  Returns:
+    int32 [B, N].
+  """
+  goal_nodes = np.asarray(goal_nodes, np.int64)
+  unique, inverse = np.unique(goal_nodes, return_inverse=True)
+  reverse = graph_lib.to_csr(graph, "cost").T.tocsr()
+  dist = scipy.sparse.csgraph.dijkstra(reverse, directed=True,
+                                       indices=unique)  # [U, N]
+  idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
+  tables = np.empty((len(unique), graph.num_nodes), np.int32)
+  for row, goal in enumerate(unique):
+    via = np.where(mask, cost + dist[row][idx], np.inf)  # [N, K]
+    best = np.argmin(via, axis=1)
+    hop = idx[np.arange(len(idx)), best].astype(np.int32)
+    hop[~np.isfinite(dist[row])] = -1
+    hop[goal] = goal
+    tables[row] = hop
+  return tables[inverse]
+
+
+def _phi(net: nets.Network, params, obs: jax.Array) -> jax.Array:
+  return net.bind(params)(obs)
+
+
+def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
+                   node_emb, obs: jax.Array, obs_emb: jax.Array,
+                   prefilter: int) -> jax.Array:
+  """Phi prefilter then local-metric re-rank: int32 [B] nodes.
+
+  Args:
+    node_obs: [N, D]; node_emb: [N, d]; obs: [B, D]; obs_emb: [B, d].
+  """
+  if obs.ndim != 2 or obs_emb.ndim != 2:
+    raise ValueError(f"localise_nodes expects obs [B, D] and obs_emb "
+                     f"[B, d], got {obs.shape}, {obs_emb.shape}")
+  sq = (jnp.sum(obs_emb ** 2, 1)[:, None] - 2 * obs_emb @ node_emb.T
+        + jnp.sum(node_emb ** 2, 1)[None])
+  _, cand = jax.lax.top_k(-sq, prefilter)  # [B, P]
+  b, p = cand.shape
+  scores = metric.scores(lm_params, jnp.repeat(obs, p, axis=0),
+                         node_obs[cand.reshape(-1)]).reshape(b, p)
+  return jnp.take_along_axis(cand, jnp.argmin(scores, 1)[:, None], 1)[:, 0]
+
+
+@functools.partial(jax.jit, static_argnames=("metric", "phi_net",
+                                             "prefilter"))
+def _localise(metric, phi_net, lm_params, phi_params, node_obs, node_emb,
+              obs, *, prefilter):
+  return localise_nodes(metric, lm_params, node_obs, node_emb, obs,
+                        _phi(phi_net, phi_params, obs), prefilter)
+
+
+def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
+               goal_emb: jax.Array) -> jax.Array:
+  """One agent: the neighbour of `node` [] nearest the goal in Phi, or
+  `node` itself if none is nearer. goal_emb [d]."""
+  cand = jnp.concatenate([node[None], graph.idx[node]])
+  mask = jnp.concatenate([jnp.ones((1,), bool), graph.mask[node]])
+  cost = p2v_lib.safe_norm(node_emb[cand] - goal_emb)
+  return p2v_lib.greedy_step(cand, mask, cost)
+
+
+@functools.partial(jax.jit, static_argnames=(
+    "metric", "phi_net", "controller_net", "prefilter", "lookahead"))
+def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
+               controller_params, graph: Graph, node_obs, node_emb,
+               obs, goal_obs, goal_nodes, tables, use_plan, *,
+               prefilter: int, lookahead: int):
+  """One closed-loop step for B episodes.
+
+  Args:
+    obs, goal_obs: float32 [B, D]; goal_nodes: int32 [B];
+    tables: int32 [B, N] next hops (`next_hops`; -1: no path);
+    use_plan: bool [B] follow `tables` (else greedy on Phi).
+
+  Returns:
+    dict: action [B, A]; node int32 [B] (where the agent localised);
+    waypoint float32 [B, D]; phi_to_goal float32 [B] (||Phi(node) -
+    Phi(goal node)||, for stall detection).
+  """
+  obs_emb = _phi(phi_net, phi_params, obs)
+  node = localise_nodes(metric, lm_params, node_obs, node_emb, obs, obs_emb,
+                        prefilter)
+  goal_emb = node_emb[goal_nodes]
+
+  def one(start, goal, goal_e, table, plan):
+    def hop(carry, _):
+      w, reached = carry
+      planned = table[w]
+      greedy = greedy_hop(graph, node_emb, w, goal_e)
+      nxt = jnp.where(plan & (planned >= 0), planned, greedy)
+      return (nxt, reached | (nxt == goal)), None
+    (w, reached), _ = jax.lax.scan(hop, (start, start == goal), None,
+                                   length=lookahead)
+    return w, reached
+
+  waypoint_node, reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
+                                         use_plan)
+  waypoint = jnp.where(reached[:, None], goal_obs, node_obs[waypoint_node])
+  action = jnp.clip(controller_net.bind(controller_params)(obs, waypoint),
+                    -1.0, 1.0)
+  return dict(action=action, node=node, waypoint=waypoint,
+              phi_to_goal=p2v_lib.safe_norm(node_emb[node] - goal_emb))
