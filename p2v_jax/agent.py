@@ -60,6 +60,7 @@ class Agent:
   node_emb: jax.Array
   prefilter: int = 64
   lookahead: int = 2
+  full_speed: bool = False
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -80,7 +81,8 @@ class Agent:
         self.node_emb, jnp.asarray(obs, jnp.float32),
         jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
         jnp.asarray(tables), jnp.asarray(use_plan),
-        prefilter=self.prefilter, lookahead=self.lookahead)
+        prefilter=self.prefilter, lookahead=self.lookahead,
+        full_speed=self.full_speed)
     return jax.device_get(out)
 
 
@@ -153,17 +155,23 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
   `node` itself if none is nearer. goal_emb [d]."""
   cand = jnp.concatenate([node[None], graph.idx[node]])
   mask = jnp.concatenate([jnp.ones((1,), bool), graph.mask[node]])
-  cost = p2v_lib.safe_norm(node_emb[cand] - goal_emb)
+  cost = p2v_lib.safe_norm(node_emb[cand] - goal_emb[None])
   return p2v_lib.greedy_step(cand, mask, cost)
 
 
 @functools.partial(jax.jit, static_argnames=(
-    "metric", "phi_net", "controller_net", "prefilter", "lookahead"))
+    "metric", "phi_net", "controller_net", "prefilter", "lookahead",
+    "full_speed"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb,
                obs, goal_obs, goal_nodes, tables, use_plan, *,
-               prefilter: int, lookahead: int):
+               prefilter: int, lookahead: int, full_speed: bool = False):
   """One closed-loop step for B episodes.
+
+  With `full_speed` the controller's action is rescaled so its largest
+  component is 1: the direction is the controller's, the speed the most
+  the action box allows (demonstrations with noisy actions teach a mean
+  action shorter than the box).
 
   Args:
     obs, goal_obs: float32 [B, D]; goal_nodes: int32 [B];
@@ -194,7 +202,10 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   waypoint_node, reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
                                          use_plan)
   waypoint = jnp.where(reached[:, None], goal_obs, node_obs[waypoint_node])
-  action = jnp.clip(controller_net.bind(controller_params)(obs, waypoint),
-                    -1.0, 1.0)
+  action = controller_net.bind(controller_params)(obs, waypoint)
+  if full_speed:  # the controller's direction, scaled onto the action box
+    action = action / jnp.maximum(
+        jnp.max(jnp.abs(action), axis=-1, keepdims=True), 1e-6)
+  action = jnp.clip(action, -1.0, 1.0)
   return dict(action=action, node=node, waypoint=waypoint,
               phi_to_goal=p2v_lib.safe_norm(node_emb[node] - goal_emb))

@@ -330,6 +330,28 @@ def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
   return np.asarray(scores)[inverse].reshape(n, m)
 
 
+def candidate_neighbors(metric: LocalMetric, params, obs: np.ndarray,
+                        forced: np.ndarray, *, num_candidates: int,
+                        num_neighbors: int, radius: float,
+                        pool: int = 1) -> dict[str, np.ndarray]:
+  """Prefilter + rerank: the `num_candidates` nearest observations of each
+  node (L2, `pixel_candidates`), scored by the local metric (each pair
+  once) and kept by `rerank`. Costs O(N M) metric calls where
+  `search_neighbors` costs O(N^2): the way to a graph over 10^5 nodes.
+
+  Returns:
+    dict of idx int32 [N, K], score float32 [N, K], valid bool [N, K] and
+    `seconds`, as `search_neighbors`.
+  """
+  start = time.perf_counter()
+  cand = pixel_candidates(obs, min(num_candidates, len(obs) - 1), pool=pool)
+  scores = score_candidates(metric, params, obs, cand, once_per_pair=True)
+  out = rerank(cand, scores, forced, num_neighbors=num_neighbors,
+               radius=radius)
+  out["seconds"] = time.perf_counter() - start
+  return out
+
+
 def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
            num_neighbors: int, radius: float) -> dict[str, np.ndarray]:
   """Neighbours from scored candidates, in `search_neighbors`' layout.

@@ -14,6 +14,8 @@ results"). A killed run resumes from its checkpoints.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import os
 import resource
@@ -80,7 +82,19 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       metric=metric, lm_params=lm_params, phi_net=net, phi_params=params,
       controller_net=control.net, controller_params=control.params,
       graph=graph, node_obs=jnp.asarray(inputs), node_emb=node_emb,
-      prefilter=config.agent.prefilter, lookahead=config.agent.lookahead)
+      prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
+      full_speed=config.agent.full_speed)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trained:
+  """What training left: the agent, the data it came from, and stats."""
+
+  agent: agent_lib.Agent
+  data: ogbench_files.OGBenchData
+  nodes: int
+  graph_stats: dict
+  local_metric: dict
 
 
 def train_and_evaluate(config: ml_collections.ConfigDict,
@@ -92,22 +106,43 @@ def train_and_evaluate(config: ml_collections.ConfigDict,
                      f"{config.agent.mode!r}")
   files.enable_compile_cache(config.get("compile_cache") or None)
   with CompileStats() as compile_stats:
-    return _run(config, workdir, compile_stats)
+    timings = {}
+    generation_s = ensure_dataset(config)
+    trained = train(config, workdir, timings)
+    results = evaluate(config, trained, timings)
+    total = round(sum(timings.values()), 3)
+    results.update(files.provenance(config))
+    results.update(
+        dataset=dict(path=os.path.abspath(dataset_path(config)),
+                     frames=len(trained.data.observations),
+                     episodes=trained.data.num_episodes,
+                     nodes=trained.nodes,
+                     node_stride=config.data.node_stride),
+        graph=trained.graph_stats, local_metric=trained.local_metric,
+        compile=compile_stats.summary(),
+        peak_rss_gib=round(peak_rss_gib(), 3),
+        timings_s=dict(timings, total=total,
+                       data_generation=round(generation_s, 3)))
+  files.write_text(os.path.join(workdir, "results.json"),
+                   json.dumps(results, indent=2, sort_keys=True))
+  return results
 
 
-def _run(config, workdir: str, compile_stats: CompileStats) -> dict:
+def _timed(timings: dict, name: str, fn):
+  start = time.perf_counter()
+  out = fn()
+  timings[name] = round(time.perf_counter() - start, 3)
+  log(f"[{name}] done in {timings[name]:.1f}s")
+  return out
+
+
+def train(config, workdir: str, timings: dict | None = None) -> Trained:
+  """Data -> local metric -> graph -> Phi -> controller, each stage
+  resuming from (or, when finished, restoring) its checkpoint."""
+  timings = {} if timings is None else timings
   os.makedirs(workdir, exist_ok=True)
   pipeline.write_config(config, workdir, check_only=True)
-  timings = {}
-
-  def timed(name, fn):
-    start = time.perf_counter()
-    out = fn()
-    timings[name] = round(time.perf_counter() - start, 3)
-    log(f"[{name}] done in {timings[name]:.1f}s")
-    return out
-
-  generation_s = ensure_dataset(config)
+  timed = functools.partial(_timed, timings)
   data = timed("data", lambda: ogbench_files.first_episodes(
       ogbench_files.load(dataset_path(config)), config.data.max_episodes))
   ds = ogbench_files.to_trajectories(data, config.data.node_stride,
@@ -140,33 +175,69 @@ def _run(config, workdir: str, compile_stats: CompileStats) -> dict:
                       control)
   files.save_npy(os.path.join(workdir, "embedding.npy"),
                  np.asarray(agent.node_emb))
+  return Trained(agent, data, ds.num_frames, graph_stats, accuracy)
+
+
+def with_agent_settings(trained: Trained, config) -> Trained:
+  """The trained agent with `config.agent`'s test-time settings."""
+  a = config.agent
+  return dataclasses.replace(trained, agent=dataclasses.replace(
+      trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
+      full_speed=a.full_speed))
+
+
+def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:
+  """OGBench's 5 tasks (and the validation goals, each mode) in its env."""
+  timings = {} if timings is None else timings
+  timed = functools.partial(_timed, timings)
   from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
   make_env = lambda: ogbench_maze.make_env(config.dataset)
-  e = config.eval
-  results = timed("eval", lambda: ogbench_eval.evaluate_tasks(
-      make_env, agent, e.episodes_per_task, config.seed + e.seed_offset,
-      config.agent.mode, config.agent.patience,
-      progress="" if config.quiet else "eval"))
-  log(f"[eval] success {results['success_rate']:.3f} per task "
-      f"{results['per_task']}")
+  agent, e = with_agent_settings(trained, config).agent, config.eval
+  results = {}
+  if e.episodes_per_task:
+    results = timed("eval", lambda: ogbench_eval.evaluate_tasks(
+        make_env, agent, e.episodes_per_task, config.seed + e.seed_offset,
+        config.agent.mode, config.agent.patience,
+        progress="" if config.quiet else "eval"))
+    log(f"[eval] success {results['success_rate']:.3f} per task "
+        f"{results['per_task']}")
   if e.validation_episodes:
-    results["validation"] = timed(
-        "validation", lambda: ogbench_eval.evaluate_validation(
-            make_env, agent, e.validation_episodes, e.validation_seed,
-            config.agent.mode, config.agent.patience,
-            progress="" if config.quiet else "validation"))
-    log(f"[validation] {results['validation']}")
-  total = round(sum(timings.values()), 3)
-  results.update(files.provenance(config))
-  results.update(
-      dataset=dict(path=os.path.abspath(dataset_path(config)),
-                   frames=len(data.observations),
-                   episodes=data.num_episodes, nodes=ds.num_frames,
-                   node_stride=config.data.node_stride),
-      graph=graph_stats, local_metric=accuracy,
-      compile=compile_stats.summary(), peak_rss_gib=round(peak_rss_gib(), 3),
-      timings_s=dict(timings, total=total,
-                     data_generation=round(generation_s, 3)))
-  files.write_text(os.path.join(workdir, "results.json"),
-                   json.dumps(results, indent=2, sort_keys=True))
+    results["validation"] = timed("validation", lambda: {
+        mode: ogbench_eval.evaluate_validation(
+            make_env, agent, e.validation_episodes, e.validation_seed, mode,
+            config.agent.patience,
+            progress="" if config.quiet else f"validation {mode}")
+        for mode in e.validation_modes})
+    for mode, v in results["validation"].items():
+      log(f"[validation] {mode}: success {v['success_rate']:.3f}")
   return results
+
+
+TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
+           "agent.patience", "agent.full_speed", "eval.validation_episodes",
+           "eval.validation_seed", "eval.validation_modes")
+
+
+def tune(config, workdir: str, settings: dict[str, Any]) -> dict:
+  """Validation goals only, for a finished (or resumable) run's training,
+  with test-time `settings` ({"agent.lookahead": 3, ...}; TUNABLE keys).
+  The 5 evaluation tasks are never run here. Appends a row to
+  WORKDIR/tuning.jsonl and returns it."""
+  unknown = sorted(set(settings) - set(TUNABLE))
+  if unknown:
+    raise ValueError(f"not test-time settings: {unknown} (tunable: "
+                     f"{list(TUNABLE)})")
+  files.enable_compile_cache(config.get("compile_cache") or None)
+  trained = train(config, workdir)
+  test = config.copy_and_resolve_references()
+  with test.unlocked():
+    for key, value in settings.items():
+      group, field = key.split(".")
+      test[group][field] = value
+    test.eval.episodes_per_task = 0
+  row = dict(settings=settings, validation=evaluate(test, trained)
+             ["validation"], commit=files.git_commit()["commit"])
+  path = os.path.join(workdir, "tuning.jsonl")
+  old = open(path).read() if os.path.exists(path) else ""  # noqa: SIM115
+  files.write_text(path, old + json.dumps(row, sort_keys=True) + "\n")
+  return row

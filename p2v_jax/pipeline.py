@@ -140,9 +140,34 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   return metric, state.params, accuracy
 
 
+def search_graph(config, metric, params,
+                 train_ds: TrajectoryDataset) -> dict[str, Any]:
+  """Neighbours of every node by `config.graph.search`: "all_pairs" (the
+  paper's batched search) or "candidates" (the `num_candidates` nearest
+  observations in L2, reranked by the local metric)."""
+  c = config.graph
+  forced = nbr_lib.trajectory_neighbors(train_ds.prev_index(),
+                                        train_ds.next_index())
+  search = c.get("search", "all_pairs")
+  if search == "candidates":
+    return nbr_lib.candidate_neighbors(
+        metric, params, train_ds.obs, forced,
+        num_candidates=c.num_candidates, num_neighbors=c.num_neighbors,
+        radius=c.radius)
+  if search != "all_pairs":
+    raise ValueError(f"graph.search must be 'all_pairs' or 'candidates', "
+                     f"got {search!r}")
+  return nbr_lib.search_neighbors(
+      metric, params, train_ds.obs, forced, num_neighbors=c.num_neighbors,
+      radius=c.radius, min_score=c.min_score,
+      min_neighbors=c.min_neighbors, fallback_radius=c.fallback_radius,
+      chunk_size=c.chunk_size, key_block=c.key_block,
+      progress=not config.quiet)
+
+
 def build_graph(config, metric, params, train_ds: TrajectoryDataset,
                 workdir: str) -> tuple[graph_lib.Graph, float]:
-  """Neighbour search over all pairs, cached in workdir/graph.npz."""
+  """Neighbour search (`search_graph`), cached in workdir/graph.npz."""
   c = config.graph
   path = os.path.join(workdir, "graph.npz")
   seconds = float("nan")
@@ -150,14 +175,7 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
     with np.load(path, allow_pickle=False) as f:
       idx, score, valid = f["idx"], f["score"], f["valid"]
   else:
-    forced = nbr_lib.trajectory_neighbors(train_ds.prev_index(),
-                                          train_ds.next_index())
-    out = nbr_lib.search_neighbors(
-        metric, params, train_ds.obs, forced, num_neighbors=c.num_neighbors,
-        radius=c.radius, min_score=c.min_score,
-        min_neighbors=c.min_neighbors, fallback_radius=c.fallback_radius,
-        chunk_size=c.chunk_size, key_block=c.key_block,
-        progress=not config.quiet)
+    out = search_graph(config, metric, params, train_ds)
     idx, score, valid, seconds = (out["idx"], out["score"], out["valid"],
                                   out["seconds"])
     if c.symmetrize:

@@ -320,9 +320,6 @@ def test_bad_files_are_one_line_data_errors(tmp_path, case, needle):
   assert path in message and needle in message, message
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ogbench_files.load: np.load of a plain .npy returns an ndarray, which "
-    "`with np.load(...) as f` cannot enter: TypeError, not DataError"))
 def test_plain_npy_file_is_a_data_error(tmp_path):
   path = str(tmp_path / "array.npz")
   with open(path, "wb") as f:
@@ -331,9 +328,6 @@ def test_plain_npy_file_is_a_data_error(tmp_path):
     ogbench_files.load(path)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ogbench_files.load: np.load treats any non-zip, non-.npy file as a "
-    "pickle, so a garbage file is reported as 'holds pickled objects'"))
 def test_garbage_file_is_not_called_pickled(tmp_path):
   path = _bad_file(tmp_path, "garbage")
   with pytest.raises(DataError) as info:
@@ -405,16 +399,6 @@ def test_control_data_room():
 
 
 # Agent.
-
-
-@pytest.fixture
-def allow_rank_promotion():
-  """agent.greedy_hop subtracts goal_emb [d] from node_emb[cand] [K+1, d]
-  (p2v_jax/agent.py, greedy_hop), which the suite's strict rank promotion
-  (conftest.py) rejects in every agent_step call; see
-  test_agent_step_under_strict_rank_promotion."""
-  with jax.numpy_rank_promotion("allow"):
-    yield
 
 
 def _graph(edges, n, k, costs=None):
@@ -522,7 +506,7 @@ def test_localise_prefilter_then_rerank(maze_agent):
                              jnp.asarray(obs[0]), jnp.asarray(emb[0]), 8)
 
 
-def test_agent_step_waypoints(maze_agent, control, allow_rank_promotion):
+def test_agent_step_waypoints(maze_agent, control):
   agent = maze_agent
   obs = _queries(agent, n=8, seed=3)
   nodes = agent.localise(obs)
@@ -563,9 +547,6 @@ def test_agent_step_waypoints(maze_agent, control, allow_rank_promotion):
       atol=1e-4)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "p2v_jax/agent.py greedy_hop: node_emb[cand] - goal_emb broadcasts "
-    "[K+1, d] against [d], an implicit rank promotion"))
 def test_agent_step_under_strict_rank_promotion(maze_agent):
   obs = _queries(maze_agent, n=2)
   goal_nodes = np.zeros(2, np.int32)
@@ -576,7 +557,7 @@ def test_agent_step_under_strict_rank_promotion(maze_agent):
 # Closed-loop evaluation.
 
 
-def test_run_episodes_in_the_ogbench_env(maze_agent, allow_rank_promotion):
+def test_run_episodes_in_the_ogbench_env(maze_agent):
   out = ogbench_eval.run_episodes(lambda: ogbench_maze.make_env(NAME),
                                   maze_agent, [dict(task_id=1),
                                                dict(task_id=5)],
@@ -594,7 +575,7 @@ def test_run_episodes_in_the_ogbench_env(maze_agent, allow_rank_promotion):
   assert np.all(out["success"] | (out["steps"] == 1000))
 
 
-def test_run_episodes_reaches_a_near_goal(env, control, allow_rank_promotion):
+def test_run_episodes_reaches_a_near_goal(env, control):
   """One node: the goal is always within the lookahead, so the agent heads
   straight for the goal observation (one open cell away)."""
   node_obs = np.asarray([env.unwrapped.ij_to_xy((1, 1))], np.float32)
@@ -614,7 +595,7 @@ def _short_env(steps):
                                       max_episode_steps=steps)
 
 
-def test_evaluate_tasks_summary(maze_agent, allow_rank_promotion):
+def test_evaluate_tasks_summary(maze_agent):
   for mode, patience, planned in (("greedy_then_plan", 0, 1.0),
                                   ("greedy", 50, 0.0)):
     results = ogbench_eval.evaluate_tasks(lambda: _short_env(5), maze_agent,

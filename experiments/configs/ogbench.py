@@ -33,6 +33,12 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.data_dir = "~/.ogbench/data"  # OGBench's standard data directory
   c.figures = False
 
+  # 10^5 nodes: the 64 nearest observations (L2) of each node are its
+  # candidates, reranked by the local metric (O(N M), not O(N^2))
+  c.graph.search = "candidates"
+  c.graph.num_candidates = 64
+  c.graph.num_neighbors = 48
+
   c.data = ml_collections.ConfigDict()
   c.data.node_stride = 10  # nodes: every 10th frame (about 2 units apart)
   c.data.max_episodes = 0  # > 0: only the first episodes of the file
@@ -50,12 +56,16 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.agent.prefilter = 64  # nodes nearest in Phi, reranked by the metric
   c.agent.lookahead = 2  # hops from the agent's node to its waypoint
   c.agent.patience = 50  # steps without a new low of Phi distance
+  c.agent.full_speed = False  # rescale actions onto the box's boundary
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
   c.eval.seed_offset = 1000  # evaluation seed = seed + this
   c.eval.validation_episodes = 50  # tuning goals: not the 5 tasks
   c.eval.validation_seed = 4242
+  # modes run on the validation goals (experiments.ogbench_tune compares
+  # settings there; the 5 tasks are never used to choose)
+  c.eval.validation_modes = ("greedy_then_plan",)
 
   if smoke:
     c.data.max_episodes = 20

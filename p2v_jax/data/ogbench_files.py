@@ -63,6 +63,9 @@ def load(path: str) -> OGBenchData:
 
   if not os.path.exists(path):
     fail("no such file")
+  with open(path, "rb") as raw:
+    if raw.read(4) != b"PK\x03\x04":
+      fail("not an .npz file (no zip header)")
   try:
     with np.load(path, allow_pickle=False) as f:
       missing = [k for k in REQUIRED if k not in f.files]
