@@ -352,6 +352,27 @@ def candidate_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   return out
 
 
+def coverage_subset(cand: np.ndarray, scores: np.ndarray, threshold: float,
+                    seed: int) -> np.ndarray:
+  """A greedy cover of the nodes under the local metric: visiting nodes in
+  a seeded random order, a node is kept unless a kept node among its
+  candidates scores below `threshold` against it (an epsilon-net on the
+  candidate graph). Sorted int64 indices of the kept nodes.
+
+  Args:
+    cand: int [N, M] candidates of each node (e.g. `pixel_candidates`).
+    scores: float [N, M] their local-metric scores.
+  """
+  n = len(cand)
+  close = np.where(scores < threshold, cand, -1)
+  kept = np.zeros(n + 1, bool)  # slot n stays False: the "-1" sentinel
+  close[close < 0] = n
+  for i in np.random.default_rng(seed).permutation(n):
+    if not kept[close[i]].any():
+      kept[i] = True
+  return np.nonzero(kept[:n])[0]
+
+
 def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,
            num_neighbors: int, radius: float) -> dict[str, np.ndarray]:
   """Neighbours from scored candidates, in `search_neighbors`' layout.

@@ -32,10 +32,11 @@ from p2v_jax import controller as controller_lib
 from p2v_jax import files
 from p2v_jax import graph as graph_lib
 from p2v_jax import models
+from p2v_jax import neighbors as nbr_lib
 from p2v_jax import pipeline
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.data import ogbench_files
-from p2v_jax.data.dataset import DataError
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
 from p2v_jax.eval import ogbench_eval
 from p2v_jax.metric_writer import CompileStats, MetricWriter
 
@@ -73,6 +74,36 @@ def ensure_dataset(config) -> float:
   ogbench_maze.write(ogbench_files.val_path(path), val)
   ogbench_maze.write(path, train)
   return time.perf_counter() - start
+
+
+def graph_nodes(config, metric, lm_params, train_ds: TrajectoryDataset,
+                workdir: str) -> TrajectoryDataset:
+  """The graph's nodes: with `graph.coverage` > 0, a cover of the node set
+  under the local metric (`neighbors.coverage_subset` over each node's
+  `graph.num_candidates` nearest observations; no two kept nodes score
+  below `graph.coverage`), cached in WORKDIR/graph_nodes.npy; else the
+  node set itself, with its trajectory edges. A cover keeps the node
+  density, and so each edge's reach, the same however many frames the
+  dataset has."""
+  c = config.graph
+  if c.coverage <= 0:
+    return train_ds
+  path = os.path.join(workdir, "graph_nodes.npy")
+  if os.path.exists(path):
+    keep = np.load(path, allow_pickle=False)
+  else:
+    cand = nbr_lib.pixel_candidates(train_ds.obs, min(
+        c.num_candidates, train_ds.num_frames - 1))
+    scores = nbr_lib.score_candidates(metric, lm_params, train_ds.obs, cand,
+                                      once_per_pair=True)
+    keep = nbr_lib.coverage_subset(cand, scores, c.coverage, config.seed)
+    files.save_npy(path, keep)
+  log(f"[coverage] {len(keep)} of {train_ds.num_frames} nodes cover the "
+      f"node set at score {c.coverage}")
+  return TrajectoryDataset(obs=train_ds.obs[keep],
+                           traj_id=np.arange(len(keep), dtype=np.int32),
+                           t=np.zeros(len(keep), np.int32),
+                           meta=dict(train_ds.meta, coverage=c.coverage))
 
 
 def build_agent(config, metric, lm_params, net, params, inputs, graph,
@@ -156,13 +187,15 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
       "local_metric", lambda: pipeline.train_local_metric(
           config, train_ds, workdir, writer))
   log(f"[local_metric] held-out accuracy {accuracy}")
+  node_ds = timed("coverage", lambda: graph_nodes(config, metric, lm_params,
+                                                  train_ds, workdir))
   graph, search_seconds = timed(
       "graph", lambda: pipeline.build_graph(config, metric, lm_params,
-                                            train_ds, workdir))
-  graph_stats = graph_lib.summary(graph, train_ds.traj_id)
+                                            node_ds, workdir))
+  graph_stats = graph_lib.summary(graph, node_ds.traj_id)
   graph_stats["search_seconds"] = search_seconds
   log(f"[graph] {graph_stats}")
-  inputs = models.phi_inputs(config, metric, lm_params, train_ds.obs)
+  inputs = models.phi_inputs(config, metric, lm_params, node_ds.obs)
   net, params = timed("plan2vec", lambda: pipeline.train_plan2vec(
       config, inputs, graph, workdir, writer))
   c = config.controller
@@ -175,7 +208,7 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
                       control)
   files.save_npy(os.path.join(workdir, "embedding.npy"),
                  np.asarray(agent.node_emb))
-  return Trained(agent, data, ds.num_frames, graph_stats, accuracy)
+  return Trained(agent, data, node_ds.num_frames, graph_stats, accuracy)
 
 
 def with_agent_settings(trained: Trained, config) -> Trained:

@@ -38,6 +38,10 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.graph.search = "candidates"
   c.graph.num_candidates = 64
   c.graph.num_neighbors = 48
+  # graph nodes: a cover of the node set, no two nodes scoring below this
+  # (0: every node, with its trajectory edges)
+  c.graph.coverage = 0.5
+  c.graph.min_cost = 1.0  # one unit per hop: least-cost paths = fewest hops
 
   c.data = ml_collections.ConfigDict()
   c.data.node_stride = 10  # nodes: every 10th frame (about 2 units apart)
@@ -52,11 +56,11 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.controller.learning_rate = 1e-3
 
   c.agent = ml_collections.ConfigDict()
-  c.agent.mode = "greedy_then_plan"  # or "greedy", "plan"
+  c.agent.mode = "plan"  # or "greedy", "greedy_then_plan"
   c.agent.prefilter = 64  # nodes nearest in Phi, reranked by the metric
   c.agent.lookahead = 2  # hops from the agent's node to its waypoint
   c.agent.patience = 50  # steps without a new low of Phi distance
-  c.agent.full_speed = False  # rescale actions onto the box's boundary
+  c.agent.full_speed = True  # rescale actions onto the box's boundary
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
@@ -65,7 +69,7 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.eval.validation_seed = 4242
   # modes run on the validation goals (experiments.ogbench_tune compares
   # settings there; the 5 tasks are never used to choose)
-  c.eval.validation_modes = ("greedy_then_plan",)
+  c.eval.validation_modes = ("plan",)
 
   if smoke:
     c.data.max_episodes = 20
