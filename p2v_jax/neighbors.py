@@ -18,6 +18,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.spatial
 
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
@@ -304,6 +305,26 @@ def pixel_candidates(obs: np.ndarray, num_candidates: int,
   return out
 
 
+def nearest_candidates(obs: np.ndarray, num_candidates: int,
+                       pool: int = 1) -> np.ndarray:
+  """The `num_candidates` nearest observations (L2, self excluded): int32
+  [N, M]. Low-dimensional states (ndim 2, D <= 16) go through a k-d tree
+  (scipy cKDTree: O(N log N), where the matrix-product search is O(N^2),
+  about 100 s at N = 10^5 on 2 cores); everything else through
+  `pixel_candidates`."""
+  if obs.ndim == 2 and obs.shape[1] <= 16:
+    tree = scipy.spatial.cKDTree(np.asarray(obs, np.float64))
+    _, idx = tree.query(obs, k=num_candidates + 1, workers=-1)
+    idx = np.asarray(idx).reshape(len(obs), -1)
+    own = idx == np.arange(len(obs))[:, None]
+    # drop each row's own index (or, among exact duplicates, the last slot)
+    drop = np.where(own.any(1), own.argmax(1), num_candidates)
+    keep = np.ones_like(idx, bool)
+    keep[np.arange(len(obs)), drop] = False
+    return idx[keep].reshape(len(obs), num_candidates).astype(np.int32)
+  return pixel_candidates(obs, num_candidates, pool=pool)
+
+
 def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
                      cand: np.ndarray, batch_size: int = 2048,
                      once_per_pair: bool = False) -> np.ndarray:
@@ -344,7 +365,8 @@ def candidate_neighbors(metric: LocalMetric, params, obs: np.ndarray,
     `seconds`, as `search_neighbors`.
   """
   start = time.perf_counter()
-  cand = pixel_candidates(obs, min(num_candidates, len(obs) - 1), pool=pool)
+  cand = nearest_candidates(obs, min(num_candidates, len(obs) - 1),
+                            pool=pool)
   scores = score_candidates(metric, params, obs, cand, once_per_pair=True)
   out = rerank(cand, scores, forced, num_neighbors=num_neighbors,
                radius=radius)

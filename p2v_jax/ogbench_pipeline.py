@@ -41,6 +41,12 @@ from p2v_jax.eval import ogbench_eval
 from p2v_jax.metric_writer import CompileStats, MetricWriter
 
 
+# test-time settings: a trained workdir is reused when only these differ
+TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
+           "agent.patience", "agent.full_speed", "eval.validation_episodes",
+           "eval.validation_seed", "eval.validation_modes")
+
+
 def log(msg: str) -> None:
   print(msg, file=sys.stderr, flush=True)
 
@@ -92,7 +98,7 @@ def graph_nodes(config, metric, lm_params, train_ds: TrajectoryDataset,
   if os.path.exists(path):
     keep = np.load(path, allow_pickle=False)
   else:
-    cand = nbr_lib.pixel_candidates(train_ds.obs, min(
+    cand = nbr_lib.nearest_candidates(train_ds.obs, min(
         c.num_candidates, train_ds.num_frames - 1))
     scores = nbr_lib.score_candidates(metric, lm_params, train_ds.obs, cand,
                                       once_per_pair=True)
@@ -172,13 +178,13 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
   resuming from (or, when finished, restoring) its checkpoint."""
   timings = {} if timings is None else timings
   os.makedirs(workdir, exist_ok=True)
-  pipeline.write_config(config, workdir, check_only=True)
+  pipeline.write_config(config, workdir, check_only=True, ignore=TUNABLE)
   timed = functools.partial(_timed, timings)
   data = timed("data", lambda: ogbench_files.first_episodes(
       ogbench_files.load(dataset_path(config)), config.data.max_episodes))
   ds = ogbench_files.to_trajectories(data, config.data.node_stride,
                                      config.dataset)
-  pipeline.write_config(config, workdir)  # after the data loaded
+  pipeline.write_config(config, workdir, ignore=TUNABLE)  # after the data
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   train_ds = pipeline.without_ground_truth(ds)
   log(f"[data] {len(data.observations)} frames in {data.num_episodes} "
@@ -245,10 +251,6 @@ def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:
       log(f"[validation] {mode}: success {v['success_rate']:.3f}")
   return results
 
-
-TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
-           "agent.patience", "agent.full_speed", "eval.validation_episodes",
-           "eval.validation_seed", "eval.validation_modes")
 
 
 def tune(config, workdir: str, settings: dict[str, Any]) -> dict:

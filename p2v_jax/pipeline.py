@@ -49,16 +49,25 @@ def log(msg: str) -> None:
 
 
 def write_config(config: ml_collections.ConfigDict, workdir: str,
-                 check_only: bool = False) -> None:
-  """Writes config.json; refuses a workdir that holds another config."""
+                 check_only: bool = False,
+                 ignore: tuple[str, ...] = ()) -> None:
+  """Writes config.json; refuses a workdir that holds another config.
+
+  `ignore`: "group.field" keys allowed to differ (test-time settings that
+  do not change what was trained)."""
   path = os.path.join(workdir, "config.json")
   text = config.to_json_best_effort(sort_keys=True, indent=2)
   if os.path.exists(path):
     with open(path) as f:
       old = json.load(f)
-    if old != json.loads(text):
-      changed = sorted(k for k in set(old) | set(json.loads(text))
-                       if old.get(k) != json.loads(text).get(k))
+    new = json.loads(text)
+    for key in ignore:
+      group, field = key.split(".")
+      for side in (old, new):
+        side.get(group, {}).pop(field, None)
+    if old != new:
+      changed = sorted(k for k in set(old) | set(new)
+                       if old.get(k) != new.get(k))
       raise ValueError(f"{path}: this workdir holds a run of a different "
                        f"config (differs in {changed}); use a new --workdir")
   elif not check_only:
