@@ -58,6 +58,7 @@ class Agent:
   graph: Graph
   node_obs: jax.Array
   node_emb: jax.Array
+  node_ok: jax.Array | None = None  # bool [N]: nodes the agent may stand on
   prefilter: int = 64
   lookahead: int = 2
   full_speed: bool = False
@@ -66,8 +67,13 @@ class Agent:
     """Nodes the observations [B, D] are at: int32 [B]."""
     return np.asarray(_localise(self.metric, self.phi_net, self.lm_params,
                                 self.phi_params, self.node_obs,
-                                self.node_emb, jnp.asarray(obs),
-                                prefilter=self.prefilter))
+                                self.node_emb, self.usable(),
+                                jnp.asarray(obs), prefilter=self.prefilter))
+
+  def usable(self) -> jax.Array:
+    if self.node_ok is None:
+      return jnp.ones(self.node_obs.shape[0], bool)
+    return jnp.asarray(self.node_ok)
 
   def plan_tables(self, goal_nodes: np.ndarray) -> np.ndarray:
     """next_hop int32 [B, N] toward each goal node (see `next_hops`)."""
@@ -78,7 +84,7 @@ class Agent:
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
         self.phi_params, self.controller_params, self.graph, self.node_obs,
-        self.node_emb, jnp.asarray(obs, jnp.float32),
+        self.node_emb, self.usable(), jnp.asarray(obs, jnp.float32),
         jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
         jnp.asarray(tables), jnp.asarray(use_plan),
         prefilter=self.prefilter, lookahead=self.lookahead,
@@ -117,23 +123,33 @@ def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
   return tables[inverse]
 
 
+def largest_component(graph: Graph) -> np.ndarray:
+  """bool [N]: the nodes of the graph's largest strongly connected
+  component, the only ones from which every other can be planned to."""
+  _, label = scipy.sparse.csgraph.connected_components(
+      graph_lib.to_csr(graph), directed=True, connection="strong")
+  return label == np.argmax(np.bincount(label))
+
+
 def _phi(net: nets.Network, params, obs: jax.Array) -> jax.Array:
   return net.bind(params)(obs)
 
 
 def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
-                   node_emb, obs: jax.Array, obs_emb: jax.Array,
+                   node_emb, node_ok, obs: jax.Array, obs_emb: jax.Array,
                    prefilter: int) -> jax.Array:
   """Phi prefilter then local-metric re-rank: int32 [B] nodes.
 
   Args:
-    node_obs: [N, D]; node_emb: [N, d]; obs: [B, D]; obs_emb: [B, d].
+    node_obs: [N, D]; node_emb: [N, d]; node_ok: bool [N] nodes that may be
+      chosen; obs: [B, D]; obs_emb: [B, d].
   """
   if obs.ndim != 2 or obs_emb.ndim != 2:
     raise ValueError(f"localise_nodes expects obs [B, D] and obs_emb "
                      f"[B, d], got {obs.shape}, {obs_emb.shape}")
   sq = (jnp.sum(obs_emb ** 2, 1)[:, None] - 2 * obs_emb @ node_emb.T
         + jnp.sum(node_emb ** 2, 1)[None])
+  sq = jnp.where(node_ok[None], sq, jnp.inf)
   _, cand = jax.lax.top_k(-sq, prefilter)  # [B, P]
   b, p = cand.shape
   scores = metric.scores(lm_params, jnp.repeat(obs, p, axis=0),
@@ -144,8 +160,8 @@ def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
 @functools.partial(jax.jit, static_argnames=("metric", "phi_net",
                                              "prefilter"))
 def _localise(metric, phi_net, lm_params, phi_params, node_obs, node_emb,
-              obs, *, prefilter):
-  return localise_nodes(metric, lm_params, node_obs, node_emb, obs,
+              node_ok, obs, *, prefilter):
+  return localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,
                         _phi(phi_net, phi_params, obs), prefilter)
 
 
@@ -163,7 +179,7 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
     "full_speed"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
-               controller_params, graph: Graph, node_obs, node_emb,
+               controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, *,
                prefilter: int, lookahead: int, full_speed: bool = False):
   """One closed-loop step for B episodes.
@@ -174,6 +190,7 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   action shorter than the box).
 
   Args:
+    node_ok: bool [N] nodes localisation may choose (`largest_component`);
     obs, goal_obs: float32 [B, D]; goal_nodes: int32 [B];
     tables: int32 [B, N] next hops (`next_hops`; -1: no path);
     use_plan: bool [B] follow `tables` (else greedy on Phi).
@@ -184,8 +201,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
     Phi(goal node)||, for stall detection).
   """
   obs_emb = _phi(phi_net, phi_params, obs)
-  node = localise_nodes(metric, lm_params, node_obs, node_emb, obs, obs_emb,
-                        prefilter)
+  node = localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,
+                        obs_emb, prefilter)
   goal_emb = node_emb[goal_nodes]
 
   def one(start, goal, goal_e, table, plan):

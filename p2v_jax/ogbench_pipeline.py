@@ -119,6 +119,7 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       metric=metric, lm_params=lm_params, phi_net=net, phi_params=params,
       controller_net=control.net, controller_params=control.params,
       graph=graph, node_obs=jnp.asarray(inputs), node_emb=node_emb,
+      node_ok=jnp.asarray(agent_lib.largest_component(graph)),
       prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
       full_speed=config.agent.full_speed)
 

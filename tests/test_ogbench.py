@@ -502,7 +502,30 @@ def test_localise_prefilter_then_rerank(maze_agent):
   with pytest.raises(ValueError, match="localise_nodes"):
     agent_lib.localise_nodes(maze_agent.metric, maze_agent.lm_params,
                              maze_agent.node_obs, maze_agent.node_emb,
-                             jnp.asarray(obs[0]), jnp.asarray(emb[0]), 8)
+                             maze_agent.usable(), jnp.asarray(obs[0]),
+                             jnp.asarray(emb[0]), 8)
+
+
+def test_localise_skips_nodes_outside_the_largest_component(maze_agent):
+  obs = _queries(maze_agent, n=6)
+  found = maze_agent.localise(obs)
+  ok = np.ones(maze_agent.node_obs.shape[0], bool)
+  ok[found] = False  # forbid the nodes chosen without a mask
+  masked = dataclasses.replace(maze_agent, node_ok=jnp.asarray(ok))
+  again = masked.localise(obs)
+  assert ok[again].all()
+
+
+def test_largest_component():
+  # 0 <-> 1 <-> 2 and 3 -> 0 (3 can leave but never be reached): 3 is out
+  idx = np.array([[1, 0], [0, 2], [1, 2], [0, 3]], np.int32)
+  mask = np.array([[True, False], [True, True], [True, False],
+                   [True, False]])
+  graph = Graph(idx=jnp.asarray(idx),
+                cost=jnp.where(jnp.asarray(mask), 1.0, jnp.inf),
+                mask=jnp.asarray(mask))
+  np.testing.assert_array_equal(agent_lib.largest_component(graph),
+                                [True, True, True, False])
 
 
 def test_agent_step_waypoints(maze_agent, control):
