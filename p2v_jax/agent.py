@@ -62,6 +62,7 @@ class Agent:
   prefilter: int = 64
   lookahead: int = 2
   full_speed: bool = False
+  margin: float = 0.0  # localisation: toward the goal among near-ties
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -79,7 +80,12 @@ class Agent:
     """next_hop int32 [B, N] toward each goal node (see `next_hops`)."""
     return next_hops(self.graph, goal_nodes)
 
-  def act(self, obs, goal_obs, goal_nodes, tables, use_plan):
+  def plan_costs(self, goal_nodes: np.ndarray) -> np.ndarray:
+    """cost-to-go float32 [B, N] to each goal node (see `costs_to_go`)."""
+    return costs_to_go(self.graph, goal_nodes)
+
+  def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
+          cost_to_go=None):
     """One step for B episodes; see `agent_step`. Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
@@ -87,8 +93,10 @@ class Agent:
         self.node_emb, self.usable(), jnp.asarray(obs, jnp.float32),
         jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
         jnp.asarray(tables), jnp.asarray(use_plan),
+        None if cost_to_go is None else jnp.asarray(cost_to_go),
         prefilter=self.prefilter, lookahead=self.lookahead,
-        full_speed=self.full_speed)
+        full_speed=self.full_speed,
+        margin=self.margin if cost_to_go is not None else 0.0)
     return jax.device_get(out)
 
 
@@ -106,11 +114,7 @@ def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
   Returns:
     int32 [B, N].
   """
-  goal_nodes = np.asarray(goal_nodes, np.int64)
-  unique, inverse = np.unique(goal_nodes, return_inverse=True)
-  reverse = graph_lib.to_csr(graph, "cost").T.tocsr()
-  dist = scipy.sparse.csgraph.dijkstra(reverse, directed=True,
-                                       indices=unique)  # [U, N]
+  unique, inverse, dist = _costs_to_goals(graph, goal_nodes)
   idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
   tables = np.empty((len(unique), graph.num_nodes), np.int32)
   for row, goal in enumerate(unique):
@@ -131,14 +135,37 @@ def largest_component(graph: Graph) -> np.ndarray:
   return label == np.argmax(np.bincount(label))
 
 
+def _costs_to_goals(graph: Graph, goal_nodes: np.ndarray):
+  """(distinct goals [U], inverse [B], least cost to each [U, N])."""
+  goal_nodes = np.asarray(goal_nodes, np.int64)
+  unique, inverse = np.unique(goal_nodes, return_inverse=True)
+  reverse = graph_lib.to_csr(graph, "cost").T.tocsr()
+  dist = scipy.sparse.csgraph.dijkstra(reverse, directed=True,
+                                       indices=unique)
+  return unique, inverse, dist
+
+
+def costs_to_go(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
+  """float32 [B, N]: each node's least learned cost to each goal node
+  (inf where there is no path)."""
+  _, inverse, dist = _costs_to_goals(graph, goal_nodes)
+  return dist.astype(np.float32)[inverse]
+
+
 def _phi(net: nets.Network, params, obs: jax.Array) -> jax.Array:
   return net.bind(params)(obs)
 
 
 def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
                    node_emb, node_ok, obs: jax.Array, obs_emb: jax.Array,
-                   prefilter: int) -> jax.Array:
+                   prefilter: int, cost_to_go: jax.Array | None = None,
+                   margin: float = 0.0) -> jax.Array:
   """Phi prefilter then local-metric re-rank: int32 [B] nodes.
+
+  With `cost_to_go` [B, N] and `margin` > 0, among the candidates that
+  score within `margin` of the closest, the one nearest the goal on the
+  graph is chosen: two nodes the metric cannot tell apart no longer take
+  turns being "here" (each sending the agent back toward the other).
 
   Args:
     node_obs: [N, D]; node_emb: [N, d]; node_ok: bool [N] nodes that may be
@@ -154,7 +181,14 @@ def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
   b, p = cand.shape
   scores = metric.scores(lm_params, jnp.repeat(obs, p, axis=0),
                          node_obs[cand.reshape(-1)]).reshape(b, p)
-  return jnp.take_along_axis(cand, jnp.argmin(scores, 1)[:, None], 1)[:, 0]
+  choice = jnp.argmin(scores, 1)
+  if cost_to_go is not None and margin > 0:
+    close = scores <= jnp.min(scores, 1, keepdims=True) + margin
+    togo = jnp.where(close, jnp.take_along_axis(cost_to_go, cand, 1),
+                     jnp.inf)
+    choice = jnp.where(jnp.isfinite(jnp.min(togo, 1)), jnp.argmin(togo, 1),
+                       choice)
+  return jnp.take_along_axis(cand, choice[:, None], 1)[:, 0]
 
 
 @functools.partial(jax.jit, static_argnames=("metric", "phi_net",
@@ -177,11 +211,12 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
-    "full_speed"))
+    "full_speed", "margin"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
-               obs, goal_obs, goal_nodes, tables, use_plan, *,
-               prefilter: int, lookahead: int, full_speed: bool = False):
+               obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
+               *, prefilter: int, lookahead: int, full_speed: bool = False,
+               margin: float = 0.0):
   """One closed-loop step for B episodes.
 
   With `full_speed` the controller's action is rescaled so its largest
@@ -194,6 +229,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
     obs, goal_obs: float32 [B, D]; goal_nodes: int32 [B];
     tables: int32 [B, N] next hops (`next_hops`; -1: no path);
     use_plan: bool [B] follow `tables` (else greedy on Phi).
+    cost_to_go: float32 [B, N] (`costs_to_go`), with `margin` for
+      localisation (`localise_nodes`); None: the metric's closest node.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
@@ -202,7 +239,7 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   """
   obs_emb = _phi(phi_net, phi_params, obs)
   node = localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,
-                        obs_emb, prefilter)
+                        obs_emb, prefilter, cost_to_go, margin)
   goal_emb = node_emb[goal_nodes]
 
   def one(start, goal, goal_e, table, plan):

@@ -43,8 +43,9 @@ from p2v_jax.metric_writer import CompileStats, MetricWriter
 
 # test-time settings: a trained workdir is reused when only these differ
 TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
-           "agent.patience", "agent.full_speed", "eval.validation_episodes",
-           "eval.validation_seed", "eval.validation_modes")
+           "agent.patience", "agent.full_speed", "agent.margin",
+           "eval.validation_episodes", "eval.validation_seed",
+           "eval.validation_modes")
 
 
 def log(msg: str) -> None:
@@ -121,7 +122,7 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       graph=graph, node_obs=jnp.asarray(inputs), node_emb=node_emb,
       node_ok=jnp.asarray(agent_lib.largest_component(graph)),
       prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
-      full_speed=config.agent.full_speed)
+      full_speed=config.agent.full_speed, margin=config.agent.margin)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +224,7 @@ def with_agent_settings(trained: Trained, config) -> Trained:
   a = config.agent
   return dataclasses.replace(trained, agent=dataclasses.replace(
       trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
-      full_speed=a.full_speed))
+      full_speed=a.full_speed, margin=a.margin))
 
 
 def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:

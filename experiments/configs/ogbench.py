@@ -61,6 +61,9 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.agent.lookahead = 2  # hops from the agent's node to its waypoint
   c.agent.patience = 50  # steps without a new low of Phi distance
   c.agent.full_speed = True  # rescale actions onto the box's boundary
+  # localise on the node nearest the goal among those scoring within this
+  # of the closest (0: the closest)
+  c.agent.margin = 0.5
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)

@@ -56,6 +56,8 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   obs, goals = np.asarray(obs, np.float32), np.asarray(goals, np.float32)
   goal_nodes = agent.localise(goals)
   tables = jnp.asarray(agent.plan_tables(goal_nodes))
+  cost_to_go = (jnp.asarray(agent.plan_costs(goal_nodes)) if agent.margin > 0
+                else None)
   use_plan = np.full(b, mode == "plan")
   best = np.full(b, np.inf)
   since_best = np.zeros(b, np.int64)
@@ -66,7 +68,7 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   start = time.perf_counter()
   t = 0
   while active.any():
-    out = agent.act(obs, goals, goal_nodes, tables, use_plan)
+    out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go)
     if mode == "greedy_then_plan":
       improved = out["phi_to_goal"] < best - 1e-6
       best = np.where(improved, out["phi_to_goal"], best)
