@@ -705,3 +705,35 @@ def test_experiments_run_bad_data_path(tmp_path):
   assert len(lines) == 1, proc.stderr
   assert lines[0].startswith("error: ") and path in lines[0], lines[0]
   assert not (workdir / "results.json").exists()
+
+
+def test_localise_margin_prefers_progress():
+  # Two candidate nodes the metric scores 0.1 and 0.3 from the query: with
+  # margin 0 the closer wins; with margin 0.5 the one nearer the goal.
+  metric, params = _distance_metric()
+  node_obs = jnp.asarray([[0.0, 0.0], [0.2, 0.0], [5.0, 5.0]], jnp.float32)
+  node_emb = node_obs
+  ok = jnp.ones(3, bool)
+  obs = jnp.asarray([[0.05, 0.0]], jnp.float32)
+  cost = jnp.asarray([[4.0, 3.0, 0.0]], jnp.float32)
+  plain = agent_lib.localise_nodes(metric, params, node_obs, node_emb, ok,
+                                   obs, obs, 2)
+  toward = agent_lib.localise_nodes(metric, params, node_obs, node_emb, ok,
+                                    obs, obs, 2, cost, 0.5)
+  unreachable = agent_lib.localise_nodes(
+      metric, params, node_obs, node_emb, ok, obs, obs, 2,
+      jnp.full((1, 3), jnp.inf), 0.5)
+  assert int(plain[0]) == 0 and int(toward[0]) == 1
+  assert int(unreachable[0]) == 0
+
+
+class _TwiceDistance:
+  """A stand-in local metric: score = 2 x Euclidean distance."""
+
+  def scores(self, params, obs_a, obs_b):
+    del params
+    return 2.0 * jnp.linalg.norm(obs_a - obs_b, axis=-1)
+
+
+def _distance_metric():
+  return _TwiceDistance(), None

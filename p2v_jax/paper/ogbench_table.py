@@ -40,11 +40,18 @@ PEERS = {
 
 
 def row_key(results: dict) -> str:
-  """'pointmaze-giant-navigate-v0' (+ ' (first E episodes)' if cut)."""
+  """'pointmaze-giant-navigate-v0', + ' (first E episodes)' if cut, +
+  ' (data: <file>)' when read from a --config.data_path of its own."""
   config = results["config"]
-  name = config["dataset"]
+  key = config["dataset"]
   episodes = config.get("data", {}).get("max_episodes", 0)
-  return f"{name} (first {episodes} episodes)" if episodes else name
+  if episodes:
+    key += f" (first {episodes} episodes)"
+  if config.get("data_path"):
+    path = config["data_path"]
+    key += (f" (data: {os.path.basename(os.path.dirname(path))}/"
+            f"{os.path.basename(path)})")
+  return key
 
 
 def collect(workdirs: list[str]) -> dict[str, list[dict]]:
@@ -87,7 +94,7 @@ def markdown(rows: dict[str, list[dict]]) -> str:
     ours = (f"**{100 * s['mean']:.1f} ± {100 * s['std']:.1f}** "
             f"({len(s['seeds'])} seeds × 5 tasks × "
             f"{'/'.join(map(str, s['episodes_per_task']))} episodes)")
-    peers = PEERS.get(key, {})
+    peers = PEERS.get(key, {}) if key in PEERS else {}
     cells = []
     for method in PEER_METHODS:
       if method in peers:
