@@ -63,6 +63,11 @@ class Agent:
   lookahead: int = 2
   full_speed: bool = False
   margin: float = 0.0  # localisation: toward the goal among near-ties
+  # once the goal's node was within the lookahead, keep heading for the goal
+  # observation (where data near the goal is thin, the graph's last node
+  # can lie several units short of it, and re-localising flips between
+  # "go to the goal" and "go to that node")
+  commit_to_goal: bool = False
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -85,7 +90,7 @@ class Agent:
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
-          cost_to_go=None):
+          cost_to_go=None, homing=None):
     """One step for B episodes; see `agent_step`. Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
@@ -94,6 +99,7 @@ class Agent:
         jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
         jnp.asarray(tables), jnp.asarray(use_plan),
         None if cost_to_go is None else jnp.asarray(cost_to_go),
+        None if homing is None else jnp.asarray(homing),
         prefilter=self.prefilter, lookahead=self.lookahead,
         full_speed=self.full_speed,
         margin=self.margin if cost_to_go is not None else 0.0)
@@ -215,7 +221,7 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
-               *, prefilter: int, lookahead: int, full_speed: bool = False,
+               homing=None, *, prefilter: int, lookahead: int, full_speed: bool = False,
                margin: float = 0.0):
   """One closed-loop step for B episodes.
 
@@ -231,10 +237,13 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
     use_plan: bool [B] follow `tables` (else greedy on Phi).
     cost_to_go: float32 [B, N] (`costs_to_go`), with `margin` for
       localisation (`localise_nodes`); None: the metric's closest node.
+    homing: bool [B] episodes that head for the goal observation whatever
+      the graph says (the caller keeps it set once `reached` was: see
+      `Agent.commit_to_goal`); None: none.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
-    waypoint float32 [B, D]; phi_to_goal float32 [B] (||Phi(node) -
+    waypoint float32 [B, D]; reached bool [B] (the waypoint is the goal); phi_to_goal float32 [B] (||Phi(node) -
     Phi(goal node)||, for stall detection).
   """
   obs_emb = _phi(phi_net, phi_params, obs)
@@ -255,11 +264,13 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
 
   waypoint_node, reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
                                          use_plan)
+  if homing is not None:
+    reached = reached | homing
   waypoint = jnp.where(reached[:, None], goal_obs, node_obs[waypoint_node])
   action = controller_net.bind(controller_params)(obs, waypoint)
   if full_speed:  # the controller's direction, scaled onto the action box
     action = action / jnp.maximum(
         jnp.max(jnp.abs(action), axis=-1, keepdims=True), 1e-6)
   action = jnp.clip(action, -1.0, 1.0)
-  return dict(action=action, node=node, waypoint=waypoint,
+  return dict(action=action, node=node, waypoint=waypoint, reached=reached,
               phi_to_goal=p2v_lib.safe_norm(node_emb[node] - goal_emb))

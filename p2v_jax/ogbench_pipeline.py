@@ -44,6 +44,7 @@ from p2v_jax.metric_writer import CompileStats, MetricWriter
 # test-time settings: a trained workdir is reused when only these differ
 TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
            "agent.patience", "agent.full_speed", "agent.margin",
+           "agent.commit_to_goal",
            "eval.validation_episodes", "eval.validation_seed",
            "eval.validation_modes")
 
@@ -122,7 +123,8 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       graph=graph, node_obs=jnp.asarray(inputs), node_emb=node_emb,
       node_ok=jnp.asarray(agent_lib.largest_component(graph)),
       prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
-      full_speed=config.agent.full_speed, margin=config.agent.margin)
+      full_speed=config.agent.full_speed, margin=config.agent.margin,
+      commit_to_goal=config.agent.commit_to_goal)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,7 +226,8 @@ def with_agent_settings(trained: Trained, config) -> Trained:
   a = config.agent
   return dataclasses.replace(trained, agent=dataclasses.replace(
       trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
-      full_speed=a.full_speed, margin=a.margin))
+      full_speed=a.full_speed, margin=a.margin,
+      commit_to_goal=a.commit_to_goal))
 
 
 def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:

@@ -64,6 +64,8 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   # localise on the node nearest the goal among those scoring within this
   # of the closest (0: the closest)
   c.agent.margin = 0.5
+  # once told to head for the goal observation, keep heading for it
+  c.agent.commit_to_goal = False
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)

@@ -62,13 +62,16 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   best = np.full(b, np.inf)
   since_best = np.zeros(b, np.int64)
   active = np.ones(b, bool)
+  homing = np.zeros(b, bool)
   success = np.zeros(b, bool)
   steps = np.zeros(b, np.int64)
   final_xy = np.zeros((b, 2))
   start = time.perf_counter()
   t = 0
   while active.any():
-    out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go)
+    out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go,
+                    homing if agent.commit_to_goal else None)
+    homing |= out["reached"]
     if mode == "greedy_then_plan":
       improved = out["phi_to_goal"] < best - 1e-6
       best = np.where(improved, out["phi_to_goal"], best)
