@@ -65,7 +65,7 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   # of the closest (0: the closest)
   c.agent.margin = 0.5
   # once told to head for the goal observation, keep heading for it
-  c.agent.commit_to_goal = False
+  c.agent.commit_to_goal = True
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
