@@ -20,6 +20,7 @@ OGBENCH = ("OGBench paper (Park, Frans, Eysenbach, Levine, ICLR 2025, "
            "Table 1")
 ALPS = ("ALPS (Laplacian representations for decision-time planning, ICML "
         "2026, arXiv 2602.05031)")
+DEFAULT_COVERAGE = 0.5  # experiments/configs/ogbench.py graph.coverage
 PEER_METHODS = ("GCBC", "GCIVL", "GCIQL", "QRL", "CRL", "HIQL", "ALPS")
 
 # dataset -> method -> (success %, source)
@@ -47,6 +48,9 @@ def row_key(results: dict) -> str:
   episodes = config.get("data", {}).get("max_episodes", 0)
   if episodes:
     key += f" (first {episodes} episodes)"
+  coverage = config.get("graph", {}).get("coverage", DEFAULT_COVERAGE)
+  if coverage != DEFAULT_COVERAGE:
+    key += f" (cover {coverage:g})"
   if config.get("data_path"):
     path = config["data_path"]
     key += (f" (data: {os.path.basename(os.path.dirname(path))}/"
@@ -91,9 +95,11 @@ def markdown(rows: dict[str, list[dict]]) -> str:
   sources = {}
   for key in sorted(rows):
     s = summarise(rows[key])
+    seeds = len(s["seeds"])
+    episodes = "/".join(map(str, s["episodes_per_task"]))
     ours = (f"**{100 * s['mean']:.1f} ± {100 * s['std']:.1f}** "
-            f"({len(s['seeds'])} seeds × 5 tasks × "
-            f"{'/'.join(map(str, s['episodes_per_task']))} episodes)")
+            f"({seeds} seed{'s' if seeds > 1 else ''} × 5 tasks × "
+            f"{episodes} episodes)")
     peers = PEERS.get(key, {}) if key in PEERS else {}
     cells = []
     for method in PEER_METHODS:
@@ -107,4 +113,22 @@ def markdown(rows: dict[str, list[dict]]) -> str:
   lines.append("")
   for source, mark in sources.items():
     lines.append(f"{mark} {source}")
+  lines += ["", "Every run:", "",
+            "| row | seed | graph nodes (cover) | success | per task | "
+            "validation | total s | generation s | peak RSS GiB | commit |",
+            "|" + "---|" * 10]
+  for key in sorted(rows):
+    for r in sorted(rows[key], key=lambda r: r["config"]["seed"]):
+      validation = r.get("validation", {})
+      v = " ".join(f"{m} {x['success_rate']:.2f}"
+                   for m, x in sorted(validation.items())) or "–"
+      t = r["timings_s"]
+      lines.append(
+          f"| {key} | {r['config']['seed']} | {r['dataset']['nodes']} "
+          f"({r['config']['graph']['coverage']:g}) | "
+          f"{r['success_rate']:.2f} | "
+          f"{' / '.join(f'{x:.2f}' for x in r['per_task'])} | {v} | "
+          f"{t['total']:.0f} | {t.get('data_generation', 0):.0f} | "
+          f"{r.get('peak_rss_gib', float('nan')):.2f} | "
+          f"{str(r.get('commit'))[:7]}{'+' if r.get('dirty') else ''} |")
   return "\n".join(lines) + "\n"
