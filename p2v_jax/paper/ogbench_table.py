@@ -114,8 +114,8 @@ def markdown(rows: dict[str, list[dict]]) -> str:
   for source, mark in sources.items():
     lines.append(f"{mark} {source}")
   lines += ["", "Every run:", "",
-            "| row | seed | graph nodes (cover) | success | per task | "
-            "validation | total s | generation s | peak RSS GiB | commit |",
+            ("| row | seed | graph nodes (cover) | success | per task | "
+             "validation | total s | generation s | peak RSS GiB | commit |"),
             "|" + "---|" * 10]
   for key in sorted(rows):
     for r in sorted(rows[key], key=lambda r: r["config"]["seed"]):
