@@ -737,3 +737,66 @@ class _TwiceDistance:
 
 def _distance_metric():
   return _TwiceDistance(), None
+
+
+def test_nearest_candidates_match_the_matrix_search():
+  from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
+  obs = np.random.default_rng(0).normal(size=(500, 2)).astype(np.float32)
+  obs[7] = obs[8]  # an exact duplicate must not list itself
+  tree = neighbors.nearest_candidates(obs, 12)
+  brute = np.asarray(neighbors.pixel_candidates(obs, 12))
+  assert tree.shape == (500, 12) and tree.dtype == np.int32
+  assert not (tree == np.arange(500)[:, None]).any()
+  # the same neighbours up to ties (the duplicates tie for some rows)
+  def dist(idx):
+    return np.sort(np.linalg.norm(obs[idx] - obs[:, None], axis=-1), 1)
+  np.testing.assert_allclose(dist(tree), dist(brute), atol=1e-5)
+  assert np.mean(np.all(np.sort(tree, 1) == np.sort(brute, 1), 1)) > 0.99
+
+
+def test_coverage_subset_is_a_cover():
+  from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
+  rng = np.random.default_rng(1)
+  obs = rng.uniform(0, 10, size=(2000, 2)).astype(np.float32)
+  cand = neighbors.nearest_candidates(obs, 32)
+  scores = np.linalg.norm(obs[cand] - obs[:, None], axis=-1)
+  keep = neighbors.coverage_subset(cand, scores, 0.5, seed=0)
+  kept = obs[keep]
+  pair = np.linalg.norm(kept[:, None] - kept[None], axis=-1)
+  np.fill_diagonal(pair, np.inf)
+  # no two kept points closer than the threshold (each checked its own
+  # candidates, which reach beyond 0.5 at this density) ...
+  assert pair.min() >= 0.5
+  # ... and every point within 0.5 of a kept one
+  nearest = np.linalg.norm(obs[:, None] - kept[None], axis=-1).min(1)
+  assert nearest.max() < 0.5
+  assert 100 < len(keep) < 2000
+  np.testing.assert_array_equal(
+      keep, neighbors.coverage_subset(cand, scores, 0.5, seed=0))
+
+
+def test_ogbench_table(tmp_path):
+  from p2v_jax.paper import ogbench_table  # pylint: disable=import-outside-toplevel
+  dirs = []
+  for seed, rate in ((0, 1.0), (1, 0.9)):
+    d = tmp_path / f"seed{seed}"
+    d.mkdir()
+    results = dict(
+        success_rate=rate, per_task=[rate] * 5, episodes_per_task=20,
+        timings_s=dict(total=100.0, data_generation=0.0), peak_rss_gib=1.0,
+        commit="a" * 40, dirty=False, dataset=dict(nodes=123),
+        config=dict(family="ogbench", seed=seed,
+                    dataset="pointmaze-giant-navigate-v0",
+                    data=dict(max_episodes=0), graph=dict(coverage=0.5),
+                    data_path=""))
+    (d / "results.json").write_text(json.dumps(results))
+    dirs.append(str(d))
+  rows = ogbench_table.collect(dirs + [str(tmp_path / "missing")])
+  assert list(rows) == ["pointmaze-giant-navigate-v0"]
+  summary = ogbench_table.summarise(rows["pointmaze-giant-navigate-v0"])
+  assert summary["seeds"] == [0, 1]
+  assert summary["mean"] == pytest.approx(0.95)
+  assert summary["std"] == pytest.approx(0.05)
+  text = ogbench_table.markdown(rows)
+  assert "**95.0 ± 5.0** (2 seeds" in text and "| 68 [1] |" in text
+  assert "OGBench paper" in text
