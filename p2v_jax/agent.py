@@ -68,6 +68,10 @@ class Agent:
   # can lie several units short of it, and re-localising flips between
   # "go to the goal" and "go to that node")
   commit_to_goal: bool = False
+  # keep each waypoint up to this many steps, until the metric scores it
+  # within reach_score (0: a new waypoint every step)
+  hold_steps: int = 0
+  reach_score: float = 0.5
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -90,7 +94,7 @@ class Agent:
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
-          cost_to_go=None, homing=None):
+          cost_to_go=None, homing=None, held=None):
     """One step for B episodes; see `agent_step`. Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
@@ -100,8 +104,10 @@ class Agent:
         jnp.asarray(tables), jnp.asarray(use_plan),
         None if cost_to_go is None else jnp.asarray(cost_to_go),
         None if homing is None else jnp.asarray(homing),
+        None if held is None else (jnp.asarray(held[0], jnp.float32),
+                                   jnp.asarray(held[1])),
         prefilter=self.prefilter, lookahead=self.lookahead,
-        full_speed=self.full_speed,
+        full_speed=self.full_speed, reach_score=self.reach_score,
         margin=self.margin if cost_to_go is not None else 0.0)
     return jax.device_get(out)
 
@@ -217,12 +223,13 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
-    "full_speed", "margin"))
+    "full_speed", "margin", "reach_score"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
-               homing=None, *, prefilter: int, lookahead: int, full_speed: bool = False,
-               margin: float = 0.0):
+               homing=None, held=None, *, prefilter: int, lookahead: int,
+               full_speed: bool = False, margin: float = 0.0,
+               reach_score: float = 0.5):
   """One closed-loop step for B episodes.
 
   With `full_speed` the controller's action is rescaled so its largest
@@ -240,10 +247,15 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
     homing: bool [B] episodes that head for the goal observation whatever
       the graph says (the caller keeps it set once `reached` was: see
       `Agent.commit_to_goal`); None: none.
+    held: (waypoint float32 [B, D], hold bool [B]) or None: episodes with
+      `hold` keep that waypoint until the local metric scores it within
+      `reach_score` of the observation (or the goal is in reach); the
+      caller clears `hold` after `Agent.hold_steps` steps.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
-    waypoint float32 [B, D]; reached bool [B] (the waypoint is the goal); phi_to_goal float32 [B] (||Phi(node) -
+    waypoint float32 [B, D]; reached bool [B] (the waypoint is the goal);
+    renewed bool [B] (a new waypoint was chosen this step); phi_to_goal float32 [B] (||Phi(node) -
     Phi(goal node)||, for stall detection).
   """
   obs_emb = _phi(phi_net, phi_params, obs)
@@ -267,10 +279,18 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   if homing is not None:
     reached = reached | homing
   waypoint = jnp.where(reached[:, None], goal_obs, node_obs[waypoint_node])
+  renewed = jnp.ones(obs.shape[0], bool)
+  if held is not None:  # keep a held waypoint until the metric says reached
+    held_waypoint, hold = held
+    arrived = metric.scores(lm_params, obs, held_waypoint) <= reach_score
+    keep = hold & ~arrived & ~reached
+    waypoint = jnp.where(keep[:, None], held_waypoint, waypoint)
+    renewed = ~keep
   action = controller_net.bind(controller_params)(obs, waypoint)
   if full_speed:  # the controller's direction, scaled onto the action box
     action = action / jnp.maximum(
         jnp.max(jnp.abs(action), axis=-1, keepdims=True), 1e-6)
   action = jnp.clip(action, -1.0, 1.0)
   return dict(action=action, node=node, waypoint=waypoint, reached=reached,
+              renewed=renewed,
               phi_to_goal=p2v_lib.safe_norm(node_emb[node] - goal_emb))

@@ -44,7 +44,7 @@ from p2v_jax.metric_writer import CompileStats, MetricWriter
 # test-time settings: a trained workdir is reused when only these differ
 TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
            "agent.patience", "agent.full_speed", "agent.margin",
-           "agent.commit_to_goal",
+           "agent.commit_to_goal", "agent.hold_steps",
            "eval.validation_episodes", "eval.validation_seed",
            "eval.validation_modes")
 
@@ -124,7 +124,8 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       node_ok=jnp.asarray(agent_lib.largest_component(graph)),
       prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
       full_speed=config.agent.full_speed, margin=config.agent.margin,
-      commit_to_goal=config.agent.commit_to_goal)
+      commit_to_goal=config.agent.commit_to_goal,
+      hold_steps=config.agent.hold_steps)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -227,7 +228,7 @@ def with_agent_settings(trained: Trained, config) -> Trained:
   return dataclasses.replace(trained, agent=dataclasses.replace(
       trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
       full_speed=a.full_speed, margin=a.margin,
-      commit_to_goal=a.commit_to_goal))
+      commit_to_goal=a.commit_to_goal, hold_steps=a.hold_steps))
 
 
 def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:

@@ -63,15 +63,21 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   since_best = np.zeros(b, np.int64)
   active = np.ones(b, bool)
   homing = np.zeros(b, bool)
+  held_waypoint = np.zeros_like(obs)
+  held_for = np.full(b, 1 << 30)  # no waypoint held yet
   success = np.zeros(b, bool)
   steps = np.zeros(b, np.int64)
   final_xy = np.zeros((b, 2))
   start = time.perf_counter()
   t = 0
   while active.any():
+    held = ((held_waypoint, held_for < agent.hold_steps)
+            if agent.hold_steps > 0 else None)
     out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go,
-                    homing if agent.commit_to_goal else None)
+                    homing if agent.commit_to_goal else None, held)
     homing |= out["reached"]
+    held_waypoint = out["waypoint"]
+    held_for = np.where(out["renewed"], 1, held_for + 1)
     if mode == "greedy_then_plan":
       improved = out["phi_to_goal"] < best - 1e-6
       best = np.where(improved, out["phi_to_goal"], best)
