@@ -67,7 +67,7 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   # once told to head for the goal observation, keep heading for it
   c.agent.commit_to_goal = True
   # keep a waypoint up to this many steps, until reached (0: replan always)
-  c.agent.hold_steps = 0
+  c.agent.hold_steps = 10
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
