@@ -18,7 +18,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.spatial
 
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
@@ -305,26 +304,6 @@ def pixel_candidates(obs: np.ndarray, num_candidates: int,
   return out
 
 
-def nearest_candidates(obs: np.ndarray, num_candidates: int,
-                       pool: int = 1) -> np.ndarray:
-  """The `num_candidates` nearest observations (L2, self excluded): int32
-  [N, M]. Low-dimensional states (ndim 2, D <= 16) go through a k-d tree
-  (scipy cKDTree: O(N log N), where the matrix-product search is O(N^2),
-  about 100 s at N = 10^5 on 2 cores); everything else through
-  `pixel_candidates`."""
-  if obs.ndim == 2 and obs.shape[1] <= 16:
-    tree = scipy.spatial.cKDTree(np.asarray(obs, np.float64))
-    _, idx = tree.query(obs, k=num_candidates + 1, workers=-1)
-    idx = np.asarray(idx).reshape(len(obs), -1)
-    own = idx == np.arange(len(obs))[:, None]
-    # drop each row's own index (or, among exact duplicates, the last slot)
-    drop = np.where(own.any(1), own.argmax(1), num_candidates)
-    keep = np.ones_like(idx, bool)
-    keep[np.arange(len(obs)), drop] = False
-    return idx[keep].reshape(len(obs), num_candidates).astype(np.int32)
-  return pixel_candidates(obs, num_candidates, pool=pool)
-
-
 def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
                      cand: np.ndarray, batch_size: int = 2048,
                      once_per_pair: bool = False) -> np.ndarray:
@@ -349,50 +328,6 @@ def score_candidates(metric: LocalMetric, params, obs: np.ndarray,
   scores = score_pairs(metric, params, obs, (unique // n).astype(np.int32),
                        (unique % n).astype(np.int32), batch_size)
   return np.asarray(scores)[inverse].reshape(n, m)
-
-
-def candidate_neighbors(metric: LocalMetric, params, obs: np.ndarray,
-                        forced: np.ndarray, *, num_candidates: int,
-                        num_neighbors: int, radius: float,
-                        pool: int = 1) -> dict[str, np.ndarray]:
-  """Prefilter + rerank: the `num_candidates` nearest observations of each
-  node (L2, `pixel_candidates`), scored by the local metric (each pair
-  once) and kept by `rerank`. Costs O(N M) metric calls where
-  `search_neighbors` costs O(N^2): the way to a graph over 10^5 nodes.
-
-  Returns:
-    dict of idx int32 [N, K], score float32 [N, K], valid bool [N, K] and
-    `seconds`, as `search_neighbors`.
-  """
-  start = time.perf_counter()
-  cand = nearest_candidates(obs, min(num_candidates, len(obs) - 1),
-                            pool=pool)
-  scores = score_candidates(metric, params, obs, cand, once_per_pair=True)
-  out = rerank(cand, scores, forced, num_neighbors=num_neighbors,
-               radius=radius)
-  out["seconds"] = time.perf_counter() - start
-  return out
-
-
-def coverage_subset(cand: np.ndarray, scores: np.ndarray, threshold: float,
-                    seed: int) -> np.ndarray:
-  """A greedy cover of the nodes under the local metric: visiting nodes in
-  a seeded random order, a node is kept unless a kept node among its
-  candidates scores below `threshold` against it (an epsilon-net on the
-  candidate graph). Sorted int64 indices of the kept nodes.
-
-  Args:
-    cand: int [N, M] candidates of each node (e.g. `pixel_candidates`).
-    scores: float [N, M] their local-metric scores.
-  """
-  n = len(cand)
-  close = np.where(scores < threshold, cand, -1)
-  kept = np.zeros(n + 1, bool)  # slot n stays False: the "-1" sentinel
-  close[close < 0] = n
-  for i in np.random.default_rng(seed).permutation(n):
-    if not kept[close[i]].any():
-      kept[i] = True
-  return np.nonzero(kept[:n])[0]
 
 
 def rerank(cand: np.ndarray, scores: np.ndarray, forced: np.ndarray, *,

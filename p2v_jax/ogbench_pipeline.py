@@ -28,6 +28,7 @@ import ml_collections
 import numpy as np
 
 from p2v_jax import agent as agent_lib
+from p2v_jax import candidates as candidates_lib
 from p2v_jax import controller as controller_lib
 from p2v_jax import files
 from p2v_jax import graph as graph_lib
@@ -87,7 +88,7 @@ def ensure_dataset(config) -> float:
 def graph_nodes(config, metric, lm_params, train_ds: TrajectoryDataset,
                 workdir: str) -> TrajectoryDataset:
   """The graph's nodes: with `graph.coverage` > 0, a cover of the node set
-  under the local metric (`neighbors.coverage_subset` over each node's
+  under the local metric (`candidates.coverage_subset` over each node's
   `graph.num_candidates` nearest observations; no two kept nodes score
   below `graph.coverage`), cached in WORKDIR/graph_nodes.npy; else the
   node set itself, with its trajectory edges. A cover keeps the node
@@ -100,11 +101,11 @@ def graph_nodes(config, metric, lm_params, train_ds: TrajectoryDataset,
   if os.path.exists(path):
     keep = np.load(path, allow_pickle=False)
   else:
-    cand = nbr_lib.nearest_candidates(train_ds.obs, min(
+    cand = candidates_lib.nearest_candidates(train_ds.obs, min(
         c.num_candidates, train_ds.num_frames - 1))
     scores = nbr_lib.score_candidates(metric, lm_params, train_ds.obs, cand,
                                       once_per_pair=True)
-    keep = nbr_lib.coverage_subset(cand, scores, c.coverage, config.seed)
+    keep = candidates_lib.coverage_subset(cand, scores, c.coverage, config.seed)
     files.save_npy(path, keep)
   log(f"[coverage] {len(keep)} of {train_ds.num_frames} nodes cover the "
       f"node set at score {c.coverage}")

@@ -26,6 +26,7 @@ import ml_collections
 import numpy as np
 import optax
 
+from p2v_jax import candidates as candidates_lib
 from p2v_jax import files
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
@@ -159,7 +160,7 @@ def search_graph(config, metric, params,
                                         train_ds.next_index())
   search = c.get("search", "all_pairs")
   if search == "candidates":
-    return nbr_lib.candidate_neighbors(
+    return candidates_lib.candidate_neighbors(
         metric, params, train_ds.obs, forced,
         num_candidates=c.num_candidates, num_neighbors=c.num_neighbors,
         radius=c.radius)

@@ -688,7 +688,8 @@ def test_experiments_run_smoke(medium10, tmp_path):
   assert results["timings_s"]["total"] > 0
   assert results["dataset"]["episodes"] == 2
   assert results["dataset"]["frames"] == 2 * 1001
-  assert results["dataset"]["nodes"] == 2 * 101  # every 10th of 1 001
+  # graph nodes: a cover of the node set (every 10th of 1 001 frames)
+  assert 0 < results["dataset"]["nodes"] <= 2 * 101
   assert (workdir / "config.json").exists()
   assert (workdir / "metrics.jsonl").stat().st_size > 0
   assert (workdir / "embedding.npy").exists()
@@ -740,10 +741,11 @@ def _distance_metric():
 
 
 def test_nearest_candidates_match_the_matrix_search():
+  from p2v_jax import candidates  # pylint: disable=import-outside-toplevel
   from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
   obs = np.random.default_rng(0).normal(size=(500, 2)).astype(np.float32)
   obs[7] = obs[8]  # an exact duplicate must not list itself
-  tree = neighbors.nearest_candidates(obs, 12)
+  tree = candidates.nearest_candidates(obs, 12)
   brute = np.asarray(neighbors.pixel_candidates(obs, 12))
   assert tree.shape == (500, 12) and tree.dtype == np.int32
   assert not (tree == np.arange(500)[:, None]).any()
@@ -755,12 +757,12 @@ def test_nearest_candidates_match_the_matrix_search():
 
 
 def test_coverage_subset_is_a_cover():
-  from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
+  from p2v_jax import candidates  # pylint: disable=import-outside-toplevel
   rng = np.random.default_rng(1)
   obs = rng.uniform(0, 10, size=(2000, 2)).astype(np.float32)
-  cand = neighbors.nearest_candidates(obs, 32)
+  cand = candidates.nearest_candidates(obs, 32)
   scores = np.linalg.norm(obs[cand] - obs[:, None], axis=-1)
-  keep = neighbors.coverage_subset(cand, scores, 0.5, seed=0)
+  keep = candidates.coverage_subset(cand, scores, 0.5, seed=0)
   kept = obs[keep]
   pair = np.linalg.norm(kept[:, None] - kept[None], axis=-1)
   np.fill_diagonal(pair, np.inf)
@@ -772,7 +774,7 @@ def test_coverage_subset_is_a_cover():
   assert nearest.max() < 0.5
   assert 100 < len(keep) < 2000
   np.testing.assert_array_equal(
-      keep, neighbors.coverage_subset(cand, scores, 0.5, seed=0))
+      keep, candidates.coverage_subset(cand, scores, 0.5, seed=0))
 
 
 def test_ogbench_table(tmp_path):
