@@ -72,6 +72,10 @@ class Agent:
   # within reach_score (0: a new waypoint every step)
   hold_steps: int = 0
   reach_score: float = 0.5
+  # an episode whose cost-to-go sets no new low for this many steps stops
+  # trusting where it localised and the edges toward its waypoint, for that
+  # episode only, and replans (0: never); see `EpisodePlans`
+  prune_after: int = 0
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -94,12 +98,16 @@ class Agent:
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
-          cost_to_go=None, homing=None, held=None):
-    """One step for B episodes; see `agent_step`. Returns host arrays."""
+          cost_to_go=None, homing=None, held=None, usable=None):
+    """One step for B episodes; see `agent_step` (`usable` bool [B, N]:
+    each episode's own nodes to localise on; None: `self.usable()`).
+    Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
         self.phi_params, self.controller_params, self.graph, self.node_obs,
-        self.node_emb, self.usable(), jnp.asarray(obs, jnp.float32),
+        self.node_emb,
+        self.usable() if usable is None else jnp.asarray(usable),
+        jnp.asarray(obs, jnp.float32),
         jnp.asarray(goal_obs, jnp.float32), jnp.asarray(goal_nodes),
         jnp.asarray(tables), jnp.asarray(use_plan),
         None if cost_to_go is None else jnp.asarray(cost_to_go),
@@ -110,6 +118,68 @@ class Agent:
         full_speed=self.full_speed, reach_score=self.reach_score,
         margin=self.margin if cost_to_go is not None else 0.0)
     return jax.device_get(out)
+
+
+class EpisodePlans:
+  """Host-side plans of B episodes: next hops and costs-to-go toward each
+  one's goal node, and, with `agent.prune_after` > 0, each episode's own
+  pruned edges.
+
+  `observe` is called once a step with where the episodes localised. An
+  episode in plan mode whose cost-to-go sets no new low for
+  `prune_after` steps is stuck: the local metric scored a node across a
+  wall as "here" (where data is thin every node scores high, and the
+  localisation margin then admits nodes behind a wall that are nearer the
+  goal), or an edge through a wall as one hop. From then on that episode
+  localises on the metric's closest node (no margin), may no longer stand
+  on the node it was stuck on, drops the edges from it to its waypoint
+  from its graph, replans, and stops homing on the goal. Episodes never
+  share what they prune.
+  """
+
+  def __init__(self, agent: Agent, goal_nodes: np.ndarray):
+    self.agent = agent
+    self.goal_nodes = np.asarray(goal_nodes)
+    self.tables = agent.plan_tables(self.goal_nodes)
+    self.costs = agent.plan_costs(self.goal_nodes)
+    b = len(self.goal_nodes)
+    self.removed = [[] for _ in range(b)]
+    self.best = np.full(b, np.inf)
+    self.since = np.zeros(b, np.int64)
+    self.prunes = np.zeros(b, np.int64)
+    self.usable = np.tile(np.asarray(agent.usable()), (b, 1))  # bool [B, N]
+    self.margin_ok = np.ones(b, bool)
+
+  def localise_costs(self) -> np.ndarray:
+    """float32 [B, N] costs-to-go for the localisation margin: rows of inf
+    for episodes that no longer use it (`localise_nodes` then takes the
+    closest node)."""
+    return np.where(self.margin_ok[:, None], self.costs, np.inf)
+
+  def observe(self, node: np.ndarray, running: np.ndarray) -> np.ndarray:
+    """node int [B]: where each episode localised; running bool [B]: the
+    episodes to watch (active, in plan mode). Returns bool [B]: the
+    episodes that pruned and replanned this step."""
+    pruned = np.zeros(len(node), bool)
+    if self.agent.prune_after <= 0:
+      return pruned
+    togo = self.costs[np.arange(len(node)), node]
+    better = togo < self.best - 1e-6
+    self.best = np.where(better, togo, self.best)
+    self.since = np.where(better, 0, self.since + 1)
+    for i in np.nonzero(running & (self.since >= self.agent.prune_after))[0]:
+      self.removed[i] += lookahead_edges(self.tables[i], int(node[i]),
+                                         self.agent.lookahead)
+      self.usable[i, node[i]] = False
+      self.margin_ok[i] = False
+      graph = without_edges(self.agent.graph, self.removed[i])
+      goal = self.goal_nodes[i:i + 1]
+      self.tables[i] = next_hops(graph, goal)[0]
+      self.costs[i] = costs_to_go(graph, goal)[0]
+      self.best[i], self.since[i] = np.inf, 0
+      self.prunes[i] += 1
+      pruned[i] = True
+    return pruned
 
 
 def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
@@ -137,6 +207,30 @@ def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
     hop[goal] = goal
     tables[row] = hop
   return tables[inverse]
+
+
+def without_edges(graph: Graph, edges) -> Graph:
+  """`graph` with the directed edges `edges` ((src, dst) node pairs)
+  masked out: a plan that keeps failing on an edge (a wall the local
+  metric did not see) stops using it. Host arrays."""
+  idx, mask = np.asarray(graph.idx), np.array(graph.mask)
+  for src, dst in edges:
+    mask[src] &= idx[src] != dst
+  return graph.replace(mask=mask)
+
+
+def lookahead_edges(table: np.ndarray, node: int, lookahead: int
+                    ) -> list[tuple[int, int]]:
+  """The edges a plan (`table` int [N] next hops) walks from `node` in
+  `lookahead` hops: where the agent heads for its waypoint."""
+  edges = []
+  for _ in range(lookahead):
+    nxt = int(table[node])
+    if nxt < 0 or nxt == node:
+      break
+    edges.append((node, nxt))
+    node = nxt
+  return edges
 
 
 def largest_component(graph: Graph) -> np.ndarray:
@@ -180,15 +274,15 @@ def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
   turns being "here" (each sending the agent back toward the other).
 
   Args:
-    node_obs: [N, D]; node_emb: [N, d]; node_ok: bool [N] nodes that may be
-      chosen; obs: [B, D]; obs_emb: [B, d].
+    node_obs: [N, D]; node_emb: [N, d]; node_ok: bool [N] (or [B, N], per
+      observation) nodes that may be chosen; obs: [B, D]; obs_emb: [B, d].
   """
   if obs.ndim != 2 or obs_emb.ndim != 2:
     raise ValueError(f"localise_nodes expects obs [B, D] and obs_emb "
                      f"[B, d], got {obs.shape}, {obs_emb.shape}")
   sq = (jnp.sum(obs_emb ** 2, 1)[:, None] - 2 * obs_emb @ node_emb.T
         + jnp.sum(node_emb ** 2, 1)[None])
-  sq = jnp.where(node_ok[None], sq, jnp.inf)
+  sq = jnp.where(jnp.broadcast_to(node_ok, sq.shape), sq, jnp.inf)
   _, cand = jax.lax.top_k(-sq, prefilter)  # [B, P]
   b, p = cand.shape
   scores = metric.scores(lm_params, jnp.repeat(obs, p, axis=0),
@@ -238,7 +332,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   action shorter than the box).
 
   Args:
-    node_ok: bool [N] nodes localisation may choose (`largest_component`);
+    node_ok: bool [N] (or [B, N]) nodes localisation may choose
+      (`largest_component`, less what `EpisodePlans` stopped trusting);
     obs, goal_obs: float32 [B, D]; goal_nodes: int32 [B];
     tables: int32 [B, N] next hops (`next_hops`; -1: no path);
     use_plan: bool [B] follow `tables` (else greedy on Phi).

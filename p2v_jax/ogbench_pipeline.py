@@ -45,9 +45,14 @@ from p2v_jax.metric_writer import CompileStats, MetricWriter
 # test-time settings: a trained workdir is reused when only these differ
 TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
            "agent.patience", "agent.full_speed", "agent.margin",
-           "agent.commit_to_goal", "agent.hold_steps",
+           "agent.commit_to_goal", "agent.hold_steps", "agent.prune_after",
            "eval.validation_episodes", "eval.validation_seed",
-           "eval.validation_modes")
+           "eval.validation_modes", "eval.validation_goals",
+           "eval.validation_min_fraction")
+
+
+# also free to differ when a workdir is reused: what is printed and drawn
+NOT_TRAINING = TUNABLE + ("quiet", "figures")
 
 
 def log(msg: str) -> None:
@@ -126,7 +131,8 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       prefilter=config.agent.prefilter, lookahead=config.agent.lookahead,
       full_speed=config.agent.full_speed, margin=config.agent.margin,
       commit_to_goal=config.agent.commit_to_goal,
-      hold_steps=config.agent.hold_steps)
+      hold_steps=config.agent.hold_steps,
+      prune_after=config.agent.prune_after)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,7 +158,8 @@ def train_and_evaluate(config: ml_collections.ConfigDict,
     timings = {}
     generation_s = ensure_dataset(config)
     trained = train(config, workdir, timings)
-    results = evaluate(config, trained, timings)
+    results = evaluate(config, trained, timings,
+                       workdir if config.figures else "")
     total = round(sum(timings.values()), 3)
     results.update(files.provenance(config))
     results.update(
@@ -184,13 +191,15 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
   resuming from (or, when finished, restoring) its checkpoint."""
   timings = {} if timings is None else timings
   os.makedirs(workdir, exist_ok=True)
-  pipeline.write_config(config, workdir, check_only=True, ignore=TUNABLE)
+  pipeline.write_config(config, workdir, check_only=True,
+                        ignore=NOT_TRAINING)
   timed = functools.partial(_timed, timings)
   data = timed("data", lambda: ogbench_files.first_episodes(
       ogbench_files.load(dataset_path(config)), config.data.max_episodes))
   ds = ogbench_files.to_trajectories(data, config.data.node_stride,
                                      config.dataset)
-  pipeline.write_config(config, workdir, ignore=TUNABLE)  # after the data
+  pipeline.write_config(config, workdir,
+                        ignore=NOT_TRAINING)  # after the data
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   train_ds = pipeline.without_ground_truth(ds)
   log(f"[data] {len(data.observations)} frames in {data.num_episodes} "
@@ -229,11 +238,45 @@ def with_agent_settings(trained: Trained, config) -> Trained:
   return dataclasses.replace(trained, agent=dataclasses.replace(
       trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
       full_speed=a.full_speed, margin=a.margin,
-      commit_to_goal=a.commit_to_goal, hold_steps=a.hold_steps))
+      commit_to_goal=a.commit_to_goal, hold_steps=a.hold_steps,
+      prune_after=a.prune_after))
 
 
-def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:
-  """OGBench's 5 tasks (and the validation goals, each mode) in its env."""
+def validation_visits(config) -> np.ndarray | None:
+  """Observations of the `-val.npz` beside the dataset (validation goals
+  are drawn among the cells they visit), or None: `eval.validation_goals`
+  is "free_cells", or it is "val_file" and no such file is there."""
+  goals = config.eval.validation_goals
+  if goals not in ("val_file", "free_cells"):
+    raise ValueError("eval.validation_goals must be 'val_file' or "
+                     f"'free_cells', got {goals!r}")
+  if goals == "free_cells":
+    return None
+  path = ogbench_files.val_path(dataset_path(config))
+  if not os.path.exists(path):
+    log(f"[validation] {path} absent: goals drawn among all free cells")
+    return None
+  return ogbench_files.load(path).observations
+
+
+def plot_tasks(path: str, env, traces: dict, episodes_per_task: int,
+               title: str, per_task: int = 4) -> str:
+  """The first `per_task` episodes of each of the 5 tasks, as executed."""
+  from p2v_jax.plots import ogbench_figures  # pylint: disable=import-outside-toplevel
+  pick = [t * episodes_per_task + k for t in range(ogbench_eval.NUM_TASKS)
+          for k in range(min(per_task, episodes_per_task))]
+  u = env.unwrapped
+  return ogbench_figures.plot_episodes(
+      path, u.maze_map, u.ij_to_xy, u._maze_unit,  # pylint: disable=protected-access
+      [traces["xy"][i] for i in pick], traces["goal_xy"][pick],
+      traces["success"][pick],
+      title=f"{title}: {len(pick)} of its evaluation episodes")
+
+
+def evaluate(config, trained: Trained, timings: dict | None = None,
+             figures_dir: str = "") -> dict:
+  """OGBench's 5 tasks (and the validation goals, each mode) in its env;
+  with `figures_dir`, also FIGURES_DIR/episodes.png (`plot_tasks`)."""
   timings = {} if timings is None else timings
   timed = functools.partial(_timed, timings)
   from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
@@ -241,17 +284,22 @@ def evaluate(config, trained: Trained, timings: dict | None = None) -> dict:
   agent, e = with_agent_settings(trained, config).agent, config.eval
   results = {}
   if e.episodes_per_task:
+    traces = {} if figures_dir else None
     results = timed("eval", lambda: ogbench_eval.evaluate_tasks(
         make_env, agent, e.episodes_per_task, config.seed + e.seed_offset,
         config.agent.mode, config.agent.patience,
-        progress="" if config.quiet else "eval"))
+        progress="" if config.quiet else "eval", traces=traces))
     log(f"[eval] success {results['success_rate']:.3f} per task "
         f"{results['per_task']}")
+    if figures_dir:
+      plot_tasks(os.path.join(figures_dir, "episodes.png"), make_env(),
+                 traces, e.episodes_per_task, config.dataset)
   if e.validation_episodes:
+    visited = validation_visits(config)
     results["validation"] = timed("validation", lambda: {
         mode: ogbench_eval.evaluate_validation(
             make_env, agent, e.validation_episodes, e.validation_seed, mode,
-            config.agent.patience,
+            config.agent.patience, visited, e.validation_min_fraction,
             progress="" if config.quiet else f"validation {mode}")
         for mode in e.validation_modes})
     for mode, v in results["validation"].items():

@@ -54,8 +54,8 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
                  ignore: tuple[str, ...] = ()) -> None:
   """Writes config.json; refuses a workdir that holds another config.
 
-  `ignore`: "group.field" keys allowed to differ (test-time settings that
-  do not change what was trained)."""
+  `ignore`: "group.field" (or top-level "field") keys allowed to differ
+  (test-time settings that do not change what was trained)."""
   path = os.path.join(workdir, "config.json")
   text = config.to_json_best_effort(sort_keys=True, indent=2)
   if os.path.exists(path):
@@ -63,9 +63,9 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
       old = json.load(f)
     new = json.loads(text)
     for key in ignore:
-      group, field = key.split(".")
+      group, _, field = key.rpartition(".")
       for side in (old, new):
-        side.get(group, {}).pop(field, None)
+        (side.get(group, {}) if group else side).pop(field, None)
     if old != new:
       changed = sorted(k for k in set(old) | set(new)
                        if old.get(k) != new.get(k))

@@ -23,11 +23,13 @@ from experiments.configs import ogbench as ogbench_config
 from p2v_jax import agent as agent_lib
 from p2v_jax import controller as controller_lib
 from p2v_jax import models
+from p2v_jax import pipeline
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.data import ogbench_files
 from p2v_jax.data.dataset import DataError
 from p2v_jax.eval import ogbench_eval
 from p2v_jax.graph import Graph
+from p2v_jax.plots import ogbench_figures
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NAME = "pointmaze-medium-navigate-v0"
@@ -579,12 +581,33 @@ def test_agent_step_under_strict_rank_promotion(maze_agent):
 # Closed-loop evaluation.
 
 
-def test_run_episodes_in_the_ogbench_env(maze_agent):
+def test_run_episodes_in_the_ogbench_env(maze_agent, tmp_path):
   out = ogbench_eval.run_episodes(lambda: ogbench_maze.make_env(NAME),
                                   maze_agent, [dict(task_id=1),
                                                dict(task_id=5)],
-                                  seed=0, mode="plan")
-  assert set(out) == {"success", "steps", "planned", "final_distance"}
+                                  seed=0, mode="plan", record=True)
+  assert set(out) == {"success", "steps", "planned", "final_distance",
+                      "prunes", "xy", "waypoint", "node", "goal_xy"}
+  t = int(out["steps"].max())
+  assert out["xy"].shape == (2, t, 2) and out["node"].shape == (2, t)
+  assert out["waypoint"].shape == (2, t, 2) and out["goal_xy"].shape == (2, 2)
+  for i in range(2):  # recorded while running, NaN / -1 after
+    n = int(out["steps"][i])
+    assert np.isfinite(out["xy"][i, :n]).all()
+    assert np.isnan(out["xy"][i, n:]).all() and (out["node"][i, n:] == -1).all()
+    assert (out["node"][i, :n] >= 0).all()
+  assert (out["prunes"] == 0).all()  # the agent's prune_after is 0
+  env = ogbench_maze.make_env(NAME)
+  u = env.unwrapped
+  png = tmp_path / "episodes.png"
+  assert ogbench_figures.plot_episodes(
+      png, u.maze_map, u.ij_to_xy, 4.0, list(out["xy"]), out["goal_xy"],
+      out["success"]) == str(png)
+  assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  with pytest.raises(ValueError, match="2 traces"):
+    ogbench_figures.plot_episodes(png, u.maze_map, u.ij_to_xy, 4.0,
+                                  list(out["xy"]), out["goal_xy"][:1],
+                                  out["success"])
   assert out["success"].dtype == bool and out["success"].shape == (2,)
   assert out["planned"].dtype == bool and out["planned"].all()
   assert np.issubdtype(out["steps"].dtype, np.integer)
@@ -647,6 +670,91 @@ def test_validation_options_avoid_the_tasks(env):
     a, g = opt["task_info"]["init_ij"], opt["task_info"]["goal_ij"]
     assert a in free and g in free and (a, g) not in tasks
     assert ogbench_maze.bfs_steps(u.maze_map, g)[a] >= 4
+
+
+def test_validation_options_among_visited_cells(env):
+  u = env.unwrapped
+  free, _ = ogbench_maze.cells(u.maze_map)
+  visited = free[:12]
+  xy = np.array([u.ij_to_xy(c) for c in visited for _ in range(3)])
+  xy += np.random.default_rng(0).uniform(-1, 1, xy.shape)  # inside the cell
+  steps = {g: ogbench_maze.bfs_steps(u.maze_map, g) for g in visited}
+  diameter = max(steps[g][a] for g in visited for a in visited)
+  for fraction in (0.5, 0.9):
+    options = ogbench_eval.validation_options(env, 30, 1, xy, fraction)
+    assert len(options) == 30
+    for opt in options:
+      a, g = opt["task_info"]["init_ij"], opt["task_info"]["goal_ij"]
+      assert a in visited and g in visited
+      assert steps[g][a] >= max(4, np.ceil(fraction * diameter))
+  one_cell = np.array([u.ij_to_xy(free[0])] * 5)
+  with pytest.raises(ValueError, match="only 1 free cells"):
+    ogbench_eval.validation_options(env, 3, 0, one_cell)
+
+
+class _PlanningStub:
+  """What EpisodePlans reads from an Agent, over a given graph."""
+
+  def __init__(self, graph, prune_after, lookahead=1):
+    self.graph, self.prune_after, self.lookahead = graph, prune_after, lookahead
+
+  def plan_tables(self, goals):
+    return agent_lib.next_hops(self.graph, goals)
+
+  def plan_costs(self, goals):
+    return agent_lib.costs_to_go(self.graph, goals)
+
+  def usable(self):
+    return np.ones(self.graph.num_nodes, bool)
+
+
+def test_episode_plans_prune_only_the_stuck_episode():
+  # Path 0-1-2-3 and a cheap "shortcut" 0 -> 3 (a wall the metric missed).
+  path = _both_ways([(0, 1), (1, 2), (2, 3)])
+  graph = _graph(path + [(0, 3)], n=4, k=3,
+                 costs=[1.0] * len(path) + [0.5])
+  plans = agent_lib.EpisodePlans(_PlanningStub(graph, prune_after=3),
+                                 np.array([3, 3, 3]))
+  assert plans.tables[0, 0] == 3
+  running = np.array([True, True, False])
+  for t in range(3):  # episode 0 stuck on node 0; 1 moves; 2 is not watched
+    pruned = plans.observe(np.array([0, [1, 2, 3][t], 0]), running)
+    assert not pruned.any()
+  pruned = plans.observe(np.array([0, 3, 0]), running)
+  np.testing.assert_array_equal(pruned, [True, False, False])
+  assert plans.removed[0] == [(0, 3)] and plans.removed[1] == []
+  assert plans.tables[0, 0] == 1 and plans.tables[1, 0] == 3
+  assert plans.costs[0, 0] == pytest.approx(3.0)
+  assert not plans.usable[0, 0] and plans.usable[1:].all()
+  assert np.isinf(plans.localise_costs()[0]).all()
+  np.testing.assert_array_equal(plans.localise_costs()[1], plans.costs[1])
+  np.testing.assert_array_equal(plans.prunes, [1, 0, 0])
+  never = agent_lib.EpisodePlans(_PlanningStub(graph, prune_after=0),
+                                 np.array([3]))
+  for _ in range(10):
+    assert not never.observe(np.array([0]), np.array([True])).any()
+
+
+def test_lookahead_and_without_edges():
+  graph = _graph(_both_ways([(0, 1), (1, 2), (2, 3)]), n=4, k=2)
+  table = agent_lib.next_hops(graph, np.array([3]))[0]
+  assert agent_lib.lookahead_edges(table, 0, 2) == [(0, 1), (1, 2)]
+  assert agent_lib.lookahead_edges(table, 3, 2) == []
+  cut = agent_lib.without_edges(graph, [(1, 2)])
+  np.testing.assert_array_equal(agent_lib.next_hops(cut, np.array([3]))[0],
+                                [-1, -1, 3, 3])
+  assert np.asarray(graph.mask).sum() == 6  # the original is untouched
+
+
+def test_write_config_ignores_top_level_and_group_keys(tmp_path):
+  config = ogbench_config.get_config(f"{NAME},smoke")
+  pipeline.write_config(config, str(tmp_path))
+  changed = config.copy_and_resolve_references()
+  changed.quiet, changed.agent.prefilter = True, 7
+  pipeline.write_config(changed, str(tmp_path),
+                        ignore=("quiet", "agent.prefilter"))
+  with pytest.raises(ValueError, match="quiet"):
+    pipeline.write_config(changed, str(tmp_path), ignore=("agent.prefilter",))
 
 
 # experiments.run end to end.

@@ -31,7 +31,7 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.family = "ogbench"
   c.dataset = name
   c.data_dir = "~/.ogbench/data"  # OGBench's standard data directory
-  c.figures = False
+  c.figures = True  # WORKDIR/episodes.png: evaluation episodes as executed
 
   # 10^5 nodes: the 64 nearest observations (L2) of each node are its
   # candidates, reranked by the local metric (O(N M), not O(N^2))
@@ -68,12 +68,21 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.agent.commit_to_goal = True
   # keep a waypoint up to this many steps, until reached (0: replan always)
   c.agent.hold_steps = 10
+  # a plan whose cost-to-go sets no new low for this many steps drops the
+  # edges it is stuck on, for that episode only, and replans (0: never)
+  c.agent.prune_after = 0
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)
   c.eval.seed_offset = 1000  # evaluation seed = seed + this
   c.eval.validation_episodes = 50  # tuning goals: not the 5 tasks
   c.eval.validation_seed = 4242
+  # validation (start, goal) cells: among those the -val.npz beside the
+  # dataset visits ("val_file"; all free cells when it is absent) or all
+  # free cells ("free_cells"), at least this fraction of the largest maze
+  # distance among them apart (the tasks are long trips)
+  c.eval.validation_goals = "val_file"
+  c.eval.validation_min_fraction = 0.5
   # modes run on the validation goals (experiments.ogbench_tune compares
   # settings there; the 5 tasks are never used to choose)
   c.eval.validation_modes = ("plan",)

@@ -10,7 +10,8 @@ the env's step limit (1 000); success is the last step's
 one env per episode, with one jitted agent call per step.
 
 Validation episodes (for choosing settings) use other (start, goal) cell
-pairs, drawn with their own seed among free cells, never the 5 tasks.
+pairs, drawn with their own seed among the cells OGBench's `-val.npz` data
+visits, as far apart as the tasks are, never one of the 5 tasks.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from p2v_jax import planning
-from p2v_jax.agent import Agent
+from p2v_jax.agent import Agent, EpisodePlans
 
 NUM_TASKS = 5
 
@@ -31,7 +32,8 @@ NUM_TASKS = 5
 def run_episodes(make_env: Callable[[], object], agent: Agent,
                  options: Sequence[dict], seed: int, mode: str,
                  patience: int = 50, envs: list | None = None,
-                 progress: str = "") -> dict[str, np.ndarray]:
+                 progress: str = "", record: bool = False
+                 ) -> dict[str, np.ndarray]:
   """Runs one episode per entry of `options` (passed to env.reset).
 
   Args:
@@ -42,7 +44,11 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
 
   Returns:
     success bool [B], steps int [B], planned bool [B] (switched to the
-    planner), final_distance float [B] (ground truth, for reports).
+    planner), final_distance float [B] (ground truth, for reports); with
+    `record`, also xy float [B, T, 2] (ground truth, NaN once an episode
+    has ended), waypoint float [B, T, D], node int [B, T] (where it
+    localised; -1 once ended) and goal_xy float [B, 2], for figures and
+    diagnosis.
   """
   b = len(options)
   if envs is None:
@@ -55,9 +61,9 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
     goals.append(info["goal"])
   obs, goals = np.asarray(obs, np.float32), np.asarray(goals, np.float32)
   goal_nodes = agent.localise(goals)
-  tables = jnp.asarray(agent.plan_tables(goal_nodes))
-  cost_to_go = (jnp.asarray(agent.plan_costs(goal_nodes)) if agent.margin > 0
-                else None)
+  plans = EpisodePlans(agent, goal_nodes)
+  tables = jnp.asarray(plans.tables)
+  cost_to_go = jnp.asarray(plans.costs) if agent.margin > 0 else None
   use_plan = np.full(b, mode == "plan")
   best = np.full(b, np.inf)
   since_best = np.zeros(b, np.int64)
@@ -68,16 +74,30 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   success = np.zeros(b, bool)
   steps = np.zeros(b, np.int64)
   final_xy = np.zeros((b, 2))
+  trace_xy, trace_waypoint, trace_node = [], [], []
   start = time.perf_counter()
   t = 0
   while active.any():
     held = ((held_waypoint, held_for < agent.hold_steps)
             if agent.hold_steps > 0 else None)
     out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go,
-                    homing if agent.commit_to_goal else None, held)
+                    homing if agent.commit_to_goal else None, held,
+                    plans.usable if agent.prune_after > 0 else None)
     homing |= out["reached"]
     held_waypoint = out["waypoint"]
-    held_for = np.where(out["renewed"], 1, held_for + 1)
+    pruned = plans.observe(out["node"], active & use_plan)
+    if pruned.any():  # replanned: a new waypoint, and no blind homing
+      homing &= ~pruned
+      held_for = np.where(pruned, 1 << 30, held_for)
+      tables = jnp.asarray(plans.tables)
+      cost_to_go = (jnp.asarray(plans.localise_costs()) if agent.margin > 0
+                    else None)
+    if record:
+      trace_xy.append(np.where(active[:, None], np.asarray(
+          [env.unwrapped.get_xy() for env in envs]), np.nan))
+      trace_waypoint.append(np.where(active[:, None], held_waypoint, np.nan))
+      trace_node.append(np.where(active, out["node"], -1))
+    held_for = np.where(out["renewed"] & ~pruned, 1, held_for + 1)
     if mode == "greedy_then_plan":
       improved = out["phi_to_goal"] < best - 1e-6
       best = np.where(improved, out["phi_to_goal"], best)
@@ -97,18 +117,27 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
             f"{int(active.sum())} running ({time.perf_counter() - start:.0f}"
             " s)", file=sys.stderr, flush=True)
   goal_xy = np.asarray([env.unwrapped.cur_goal_xy for env in envs])
-  return dict(success=success, steps=steps, planned=use_plan.copy(),
-              final_distance=np.linalg.norm(final_xy - goal_xy, axis=1))
+  out = dict(success=success, steps=steps, planned=use_plan.copy(),
+             prunes=plans.prunes,
+             final_distance=np.linalg.norm(final_xy - goal_xy, axis=1))
+  if record:
+    out.update(xy=np.stack(trace_xy, 1), waypoint=np.stack(trace_waypoint, 1),
+               node=np.stack(trace_node, 1), goal_xy=goal_xy)
+  return out
 
 
 def evaluate_tasks(make_env, agent: Agent, episodes_per_task: int,
                    seed: int, mode: str, patience: int = 50,
-                   progress: str = "") -> dict:
-  """OGBench's 5 tasks x `episodes_per_task`, all in one lockstep batch."""
+                   progress: str = "", traces: dict | None = None) -> dict:
+  """OGBench's 5 tasks x `episodes_per_task`, all in one lockstep batch.
+  A `traces` dict is filled with `run_episodes`' recorded arrays (episode
+  order: task-major), for figures."""
   options = [dict(task_id=task) for task in range(1, NUM_TASKS + 1)
              for _ in range(episodes_per_task)]
   out = run_episodes(make_env, agent, options, seed, mode, patience,
-                     progress=progress)
+                     progress=progress, record=traces is not None)
+  if traces is not None:
+    traces.update(out)
   success = out["success"].reshape(NUM_TASKS, episodes_per_task)
   total = int(success.sum())
   n = success.size
@@ -118,37 +147,62 @@ def evaluate_tasks(make_env, agent: Agent, episodes_per_task: int,
       episodes_per_task=episodes_per_task,
       success_ci95=list(planning.wilson_interval(total, n)),
       planner_fraction=float(out["planned"].mean()),
+      pruned_fraction=float((out["prunes"] > 0).mean()),
       mean_steps=float(out["steps"].mean()))
 
 
-def validation_options(env, episodes: int, seed: int) -> list[dict]:
-  """(start, goal) cell pairs for tuning: free cells, at least 4 apart in
-  maze steps, never one of the env's evaluation tasks."""
+def validation_options(env, episodes: int, seed: int,
+                       visited_xy: np.ndarray | None = None,
+                       min_fraction: float = 0.5) -> list[dict]:
+  """(start, goal) cell pairs for tuning, never one of the env's 5 tasks.
+
+  Pairs are drawn uniformly (seeded) among the cells that `visited_xy`
+  (float [T, >=2]; OGBench's `-val.npz` observations) visits, or among all
+  free cells when it is None, whose maze-step distance is at least
+  `min_fraction` of the largest one among those cells (and at least 4):
+  the 5 tasks are long trips across the maze, and validation goals as long
+  as theirs are what tells settings apart.
+  """
   from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
   u = env.unwrapped
   free, _ = ogbench_maze.cells(u.maze_map)
+  pool = free
+  if visited_xy is not None:
+    seen = {u.xy_to_ij(xy) for xy in np.asarray(visited_xy)[:, :2]}
+    pool = [c for c in free if c in seen]
+  if len(pool) < 2:
+    raise ValueError(f"validation goals: only {len(pool)} free cells visited")
+  steps = {g: ogbench_maze.bfs_steps(u.maze_map, g) for g in pool}
+  diameter = max(int(steps[g][a]) for g in pool for a in pool)
+  min_steps = max(4, int(np.ceil(min_fraction * diameter)))
   tasks = {(tuple(ti["init_ij"]), tuple(ti["goal_ij"])) for ti in
            u.task_infos}
+  pairs = [(a, g) for a in pool for g in pool
+           if steps[g][a] >= min_steps and (a, g) not in tasks]
+  if not pairs:
+    raise ValueError(f"validation goals: no cell pair is {min_steps} steps "
+                     "apart")
   rng = np.random.default_rng(seed)
-  options = []
-  while len(options) < episodes:
-    a, g = (free[i] for i in rng.choice(len(free), 2, replace=False))
-    bfs = ogbench_maze.bfs_steps(u.maze_map, g)
-    if (a, g) in tasks or bfs[a] < 4:
-      continue
-    options.append(dict(task_info=dict(init_ij=a, goal_ij=g)))
-  return options
+  picks = rng.choice(len(pairs), episodes, replace=episodes > len(pairs))
+  return [dict(task_info=dict(init_ij=pairs[i][0], goal_ij=pairs[i][1]))
+          for i in picks]
 
 
 def evaluate_validation(make_env, agent: Agent, episodes: int, seed: int,
                         mode: str, patience: int = 50,
+                        visited_xy: np.ndarray | None = None,
+                        min_fraction: float = 0.5,
                         progress: str = "") -> dict:
-  env = make_env()
-  options = validation_options(env, episodes, seed)
+  """`episodes` validation episodes (`validation_options`) in one batch."""
+  envs = [make_env() for _ in range(episodes)]
+  options = validation_options(envs[0], episodes, seed, visited_xy,
+                               min_fraction)
   out = run_episodes(make_env, agent, options, seed, mode, patience,
-                     progress=progress)
+                     envs=envs, progress=progress)
   total = int(out["success"].sum())
   return dict(success_rate=float(out["success"].mean()), episodes=episodes,
               success_ci95=list(planning.wilson_interval(total, episodes)),
               planner_fraction=float(out["planned"].mean()),
-              seed=seed)
+              pruned_fraction=float((out["prunes"] > 0).mean()),
+              goals="val_file" if visited_xy is not None else "free_cells",
+              min_fraction=min_fraction, seed=seed)
