@@ -57,7 +57,9 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
 
   c.agent = ml_collections.ConfigDict()
   c.agent.mode = "plan"  # or "greedy", "greedy_then_plan"
-  c.agent.prefilter = 64  # nodes nearest in Phi, reranked by the metric
+  # nodes nearest in Phi, reranked by the metric (where data is thin, Phi
+  # can rank the nodes truly nearest past the 64th: BUILD.md)
+  c.agent.prefilter = 128
   c.agent.lookahead = 2  # hops from the agent's node to its waypoint
   c.agent.patience = 50  # steps without a new low of Phi distance
   c.agent.full_speed = True  # rescale actions onto the box's boundary
