@@ -8,6 +8,7 @@ Uses the training the run left in DIR (same --config as the run; trains
 what is missing), then runs each mode of eval.validation_modes on the
 validation goals (never the 5 evaluation tasks) with the settings given,
 and appends the result to DIR/tuning.jsonl (BUILD.md, "OGBench settings").
+With --diagnose it prints each failed validation episode instead.
 """
 
 import ast
@@ -25,6 +26,10 @@ _CONFIG = config_flags.DEFINE_config_file("config", None, "The run's config.",
                                           lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "The run's workdir.")
 _SET = flags.DEFINE_multi_string("set", [], "key=value test-time setting.")
+_DIAGNOSE = flags.DEFINE_bool(
+    "diagnose", False, "Print each failed validation episode's cells and "
+    "the Phi ranks of the nodes nearest where it ended (ground truth, for "
+    "diagnosis); tuning.jsonl is left alone.")
 flags.mark_flags_as_required(["config", "workdir"])
 
 
@@ -42,7 +47,8 @@ def main(argv):
         settings[key] = ast.literal_eval(value)
       except (ValueError, SyntaxError):
         settings[key] = value
-    row = ogbench_pipeline.tune(_CONFIG.value, _WORKDIR.value, settings)
+    run = ogbench_pipeline.diagnose if _DIAGNOSE.value else ogbench_pipeline.tune
+    row = run(_CONFIG.value, _WORKDIR.value, settings)
   except (DataError, ValueError, FloatingPointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 1

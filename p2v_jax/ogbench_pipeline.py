@@ -308,23 +308,43 @@ def evaluate(config, trained: Trained, timings: dict | None = None,
 
 
 
-def tune(config, workdir: str, settings: dict[str, Any]) -> dict:
-  """Validation goals only, for a finished (or resumable) run's training,
-  with test-time `settings` ({"agent.lookahead": 3, ...}; TUNABLE keys).
-  The 5 evaluation tasks are never run here. Appends a row to
-  WORKDIR/tuning.jsonl and returns it."""
+def _with_settings(config, settings: dict[str, Any]):
   unknown = sorted(set(settings) - set(TUNABLE))
   if unknown:
     raise ValueError(f"not test-time settings: {unknown} (tunable: "
                      f"{list(TUNABLE)})")
-  files.enable_compile_cache(config.get("compile_cache") or None)
-  trained = train(config, workdir)
   test = config.copy_and_resolve_references()
   with test.unlocked():
     for key, value in settings.items():
       group, field = key.split(".")
       test[group][field] = value
     test.eval.episodes_per_task = 0
+  return test
+
+
+def diagnose(config, workdir: str, settings: dict[str, Any]) -> dict:
+  """The validation goals of `tune`, with each failure explained
+  (`ogbench_eval.diagnose_failures`; first validation mode only)."""
+  files.enable_compile_cache(config.get("compile_cache") or None)
+  trained = train(config, workdir)
+  test = _with_settings(config, settings)
+  from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
+  e = test.eval
+  return dict(settings=settings, **ogbench_eval.diagnose_failures(
+      lambda: ogbench_maze.make_env(config.dataset),
+      with_agent_settings(trained, test).agent, e.validation_episodes,
+      e.validation_seed, e.validation_modes[0], validation_visits(test),
+      e.validation_min_fraction))
+
+
+def tune(config, workdir: str, settings: dict[str, Any]) -> dict:
+  """Validation goals only, for a finished (or resumable) run's training,
+  with test-time `settings` ({"agent.lookahead": 3, ...}; TUNABLE keys).
+  The 5 evaluation tasks are never run here. Appends a row to
+  WORKDIR/tuning.jsonl and returns it."""
+  test = _with_settings(config, settings)
+  files.enable_compile_cache(config.get("compile_cache") or None)
+  trained = train(config, workdir)
   row = dict(settings=settings, validation=evaluate(test, trained)
              ["validation"], commit=files.git_commit()["commit"])
   path = os.path.join(workdir, "tuning.jsonl")

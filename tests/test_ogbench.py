@@ -692,6 +692,21 @@ def test_validation_options_among_visited_cells(env):
     ogbench_eval.validation_options(env, 3, 0, one_cell)
 
 
+def test_diagnose_failures_explains_each_failed_episode(maze_agent, env):
+  # 20 steps cannot cross half the maze: every episode fails.
+  report = ogbench_eval.diagnose_failures(lambda: _short_env(20), maze_agent,
+                                          3, seed=5, mode="plan")
+  assert report["success_rate"] == 0.0 and len(report["failures"]) == 3
+  free, _ = ogbench_maze.cells(env.unwrapped.maze_map)
+  n = maze_agent.graph.num_nodes
+  for f in report["failures"]:
+    for key in ("start", "goal", "end_cell", "localised_cell"):
+      assert tuple(f[key]) in free, (key, f)
+    assert len(f["nearest_phi_ranks"]) == 8
+    assert all(0 <= r < n for r in f["nearest_phi_ranks"])
+    assert len(set(f["nearest_phi_ranks"])) == 8
+
+
 class _PlanningStub:
   """What EpisodePlans reads from an Agent, over a given graph."""
 

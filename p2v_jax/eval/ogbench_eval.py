@@ -206,3 +206,45 @@ def evaluate_validation(make_env, agent: Agent, episodes: int, seed: int,
               pruned_fraction=float((out["prunes"] > 0).mean()),
               goals="val_file" if visited_xy is not None else "free_cells",
               min_fraction=min_fraction, seed=seed)
+
+
+def diagnose_failures(make_env, agent: Agent, episodes: int, seed: int,
+                      mode: str, visited_xy: np.ndarray | None = None,
+                      min_fraction: float = 0.5) -> dict:
+  """Validation episodes, and for each failed one where it ended and why.
+
+  Reads the simulator's ground truth (xy, cells) to explain failures: for
+  choosing and debugging settings on validation goals, never training.
+  Per failure: start and goal cells, the cell it ended in, the cell of
+  the node it last localised on, and the Phi ranks (among all nodes) of
+  the 8 nodes nearest the final position in observation space (the
+  localisation prefilter keeps the first `agent.prefilter` of that order;
+  PointMaze's observation is its xy position).
+  """
+  envs = [make_env() for _ in range(episodes)]
+  u = envs[0].unwrapped
+  options = validation_options(envs[0], episodes, seed, visited_xy,
+                               min_fraction)
+  out = run_episodes(make_env, agent, options, seed, mode, envs=envs,
+                     record=True)
+  node_obs = np.asarray(agent.node_obs)
+  node_emb = np.asarray(agent.node_emb)
+  failures = []
+  for i in np.nonzero(~out["success"])[0]:
+    n = int(out["steps"][i])
+    final = out["xy"][i, n - 1]
+    node = int(out["node"][i, n - 1])
+    obs_emb = np.asarray(agent.phi_net.bind(agent.phi_params)(
+        jnp.asarray(final[None], jnp.float32)))
+    phi_rank = np.argsort(np.argsort(
+        np.linalg.norm(node_emb - obs_emb, axis=1)))
+    nearest = np.argsort(np.linalg.norm(node_obs[:, :2] - final, axis=1))[:8]
+    failures.append(dict(
+        episode=int(i), start=list(options[i]["task_info"]["init_ij"]),
+        goal=list(options[i]["task_info"]["goal_ij"]),
+        end_cell=list(u.xy_to_ij(final)),
+        localised_cell=list(u.xy_to_ij(node_obs[node][:2])),
+        prunes=int(out["prunes"][i]),
+        nearest_phi_ranks=[int(phi_rank[j]) for j in nearest]))
+  return dict(success_rate=float(out["success"].mean()), episodes=episodes,
+              seed=seed, prefilter=agent.prefilter, failures=failures)
