@@ -3,7 +3,9 @@
 Evaluation only scores: the baselines arrive fitted (baselines/registry.py)
 and the figures are drawn by plots/run_figures.py. This is the only part of
 the pipeline that reads `pos` (ground truth): to score episodes, and (with
-figures and the oracle baseline, labelled as such) for context.
+figures and the oracle baseline, labelled as such) for context, and
+(eval/feasibility.py) the layout's walls, rope segments or street graph to
+check that each hop of Plan2Vec's walks could be taken.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from p2v_jax.eval import feasibility
 from p2v_jax.eval import metrics as eval_metrics
 from p2v_jax import graph as graph_lib
 from p2v_jax import files
@@ -114,7 +117,9 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
 
   Returns:
     results.json's evaluation entries; `baselines` holds each baseline's
-    success rate under its name.
+    success rate under its name; feasible_hop_fraction and
+    feasible_success_rate check Plan2Vec's hops by ground truth
+    (walk_feasibility).
   """
   c = config.eval
   truth, radius, pairs = scoring_setup(c, ds)
@@ -133,6 +138,7 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   main = planning.evaluate(paths, pairs, truth, optimal, radius)
   main.update(beyond_success(config, ds, truth, graph, embedding, pairs,
                              paths, optimal, radius))
+  main.update(walk_feasibility(config, ds, paths, pairs, truth, radius))
   main["success_radius"] = radius
   success, by_length, notes, extra = {}, {}, {}, {}
   for name, fitted in baselines.items():
@@ -152,6 +158,44 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       "baselines": success, "baselines_by_plan_length": by_length,
       **extra, "baseline_notes": notes,
   }
+
+
+def hop_rule(config, ds: TrajectoryDataset) -> feasibility.HopRule:
+  """The ground-truth hop rule of `config.family` (feasibility module
+  docstring); raises ValueError where the dataset lacks what it needs."""
+  family = config.get("family", "navigation")
+  nxt = ds.next_index()
+  if family == "navigation":
+    if ds.pos is None or "walls" not in ds.meta:
+      raise ValueError("hop feasibility for navigation needs 'pos' and the "
+                       "layout's walls (meta['walls'], written by "
+                       "data_gen.navigation) in the dataset")
+    # pylint: disable-next=import-outside-toplevel
+    from data_gen.layouts import AGENT_HALF
+    return feasibility.navigation_rule(ds.pos, nxt, ds.meta["walls"],
+                                       AGENT_HALF)
+  if family == "rope":
+    if ds.segments is None:
+      raise ValueError("hop feasibility for rope needs 'segments' in the "
+                       "dataset")
+    return feasibility.rope_rule(ds.segments, nxt)
+  if family == "streetlearn":
+    if ds.pos is None or "node_spacing" not in ds.meta:
+      raise ValueError("hop feasibility for streetlearn needs 'pos' and "
+                       "meta['node_spacing'] in the dataset")
+    return feasibility.streetlearn_rule(ds.pos, ds.meta["node_spacing"])
+  raise ValueError(f"no ground-truth hop feasibility for family {family!r} "
+                   "(navigation, rope or streetlearn)")
+
+
+def walk_feasibility(config, ds: TrajectoryDataset, paths: np.ndarray,
+                     pairs: np.ndarray, truth: np.ndarray,
+                     radius: float) -> dict[str, float]:
+  """feasible_hop_fraction and feasible_success_rate of walks `paths`
+  (int [episodes, horizon + 1]) on test pairs `pairs` [episodes, 2]."""
+  success, hops = planning.score_walks(paths, pairs[:, 1], truth, radius)
+  feasible = feasibility.hop_feasibility(paths, hop_rule(config, ds))
+  return feasibility.summarize(paths, feasible, success, hops)
 
 
 def beyond_success(config, ds: TrajectoryDataset, truth: np.ndarray,
