@@ -37,7 +37,8 @@ def apply_overrides(config: ml_collections.ConfigDict,
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-  """Mean ± std over seeds per config, for success, path ratio, time."""
+  """Mean ± std over seeds per config, for success, feasible hops and
+  feasible-only success, path ratio, time."""
   out = []
   for config in dict.fromkeys(r["config"] + r["tag"] for r in rows):
     sel = [r for r in rows if r["config"] + r["tag"] == config]
@@ -48,6 +49,11 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ("path_ratio", lambda r: r["path_ratio"]),
         ("total_s", lambda r: r["timings_s"]["total"]),
         ("local_metric_accuracy", lambda r: r["local_metric"]["accuracy"]),
+        # ground-truth hop checks (runs older than them: NaN)
+        ("feasible_hop_fraction",
+         lambda r: r.get("feasible_hop_fraction", np.nan)),
+        ("feasible_success_rate",
+         lambda r: r.get("feasible_success_rate", np.nan)),
     ):
       vals = np.array([get(r) for r in sel], float)
       entry[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)),
@@ -63,14 +69,15 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
   names = sorted({k[len("baseline_"):] for e in summary for k in e
                   if k.startswith("baseline_")})
-  head = ["config", "nodes", "seeds", "success", "min", "path_ratio",
-          "total s", "lm acc"] + names
+  head = ["config", "nodes", "seeds", "success", "min", "feasible hops",
+          "feasible-only success", "path_ratio", "total s", "lm acc"] + names
   lines = ["| " + " | ".join(head) + " |",
            "|" + "---|" * len(head)]
   for e in summary:
     fmt = lambda d: f"{d['mean']:.3f} ± {d['std']:.3f}"
     cells = [e["config"], str(e["nodes"]), str(len(e["seeds"])),
              fmt(e["success_rate"]), f"{e['success_rate']['min']:.3f}",
+             fmt(e["feasible_hop_fraction"]), fmt(e["feasible_success_rate"]),
              f"{e['path_ratio']['mean']:.3f}",
              f"{e['total_s']['mean']:.1f}",
              f"{e['local_metric_accuracy']['mean']:.3f}"]
