@@ -270,7 +270,7 @@ def plot_tasks(path: str, env, traces: dict, episodes_per_task: int,
       path, u.maze_map, u.ij_to_xy, u._maze_unit,  # pylint: disable=protected-access
       [traces["xy"][i] for i in pick], traces["goal_xy"][pick],
       traces["success"][pick],
-      title=f"{title}: {len(pick)} of its evaluation episodes")
+      title=f"{title}\n{len(pick)} of its evaluation episodes")
 
 
 def evaluate(config, trained: Trained, timings: dict | None = None,

@@ -73,5 +73,6 @@ def plot_episodes(path, maze_map, cell_xy, maze_unit, traces, goals,
       Line2D([], [], color='tab:red', label=f'failed: {len(goals) - n_ok}'),
   ]
   fig.legend(handles=handles, loc='outside lower center', ncol=2, fontsize=8)
-  ax.set_title(title or f'{n_ok} of {len(goals)} episodes reached the goal')
+  ax.set_title(title or f'{n_ok} of {len(goals)} episodes reached the goal',
+               fontsize=9)
   return canvas.save(fig, path)
