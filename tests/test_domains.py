@@ -13,7 +13,9 @@ from p2v_jax import pipeline
 
 
 def shrink(config):
-  config.local_metric.steps = 300
+  # image metric steps are the cost here (~0.1 s each on 2 CPU cores);
+  # measured at 100: rope Plan2Vec 1.00 against random 0.34
+  config.local_metric.steps = 100
   config.local_metric.steps_per_call = 10
   config.plan2vec.steps = 300
   config.plan2vec.steps_per_call = 50
@@ -39,7 +41,7 @@ def test_rope_pipeline_scores_segments(tmp_path):
   assert set(results["baselines"]) == {"sptm_1step", "sptm_full", "vae",
                                        "random", "oracle"}
   # Plan2Vec must beat an untrained Phi on the same graph (measured on this
-  # tiny rope: 1.00 against 0.32)
+  # tiny rope: 1.00 against 0.32; 1.00 against 0.34 at 100 metric steps)
   assert results["success_rate"] >= results["baselines"]["random"] + 0.4, (
       results["success_rate"], results["baselines"])
   for name in ("neighbors_per_node.png", "plan_strip.png"):

@@ -29,10 +29,16 @@ def tiny_config(**overrides):
   return config
 
 
+SHORT = {"local_metric.steps": 1000, "plan2vec.steps": 1000}
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
   workdir = str(tmp_path_factory.mktemp("smoke"))
-  results = pipeline.train_and_evaluate(tiny_config(), workdir, make_dataset)
+  # half the smoke config's training (measured: success 0.98, random
+  # 0.075, sptm_1step 0.235, metric accuracy 0.979; 2000 / 2000: 0.995)
+  config = tiny_config(**SHORT)
+  results = pipeline.train_and_evaluate(config, workdir, make_dataset)
   return workdir, results
 
 
@@ -58,7 +64,7 @@ def test_smoke_run_writes_the_workdir_contract(smoke_run):
     assert key in results
   with open(os.path.join(workdir, "results.json")) as f:
     assert json.load(f)["success_rate"] == results["success_rate"]
-  config = tiny_config()
+  config = tiny_config(**SHORT)
   emb = np.load(os.path.join(workdir, "embedding.npy"))
   assert emb.dtype == np.float32
   assert emb.shape == (config.data.n_rollouts * config.data.rollout_len,
@@ -94,7 +100,8 @@ def test_unknown_baseline_is_refused_before_any_fit():
 def test_training_never_reads_pos(tmp_path):
   """Scrambling the ground truth leaves the learned embedding unchanged."""
   config = tiny_config(**{"local_metric.steps": 200, "plan2vec.steps": 100,
-                          "figures": False, "eval.episodes": 20})
+                          "figures": False, "eval.episodes": 20,
+                          "eval.baselines": ()})
   ds = make_dataset(config)
   paths = []
   for name, pos in (("true", ds.pos),

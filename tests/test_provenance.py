@@ -32,6 +32,7 @@ def suite_config(stale="error", dqn=False):
   c = suite_configs.get_config("smoke")
   c.layouts, c.obs, c.seeds = ("open_room",), ("state",), (0,)
   c.dqn, c.sample_rollouts, c.cost_rollouts = dqn, (), ()
+  c.baselines = ()  # provenance only: no baseline fits
   c.stale = stale
   return c
 

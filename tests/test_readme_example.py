@@ -16,8 +16,10 @@ import pytest
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HEADING = "## Using the pieces"
-BAR = 0.7  # measured: 0.915 (seeds 1, 2 of the data: 0.910, 0.955)
-MARGIN = 0.5  # over the untrained Phi (measured 0.070)
+# measured with 1 000 metric / 600 value-iteration steps: 0.885 (seeds
+# 1, 2 of the data: 0.980, 0.935); 2 000 / 1 200: 0.915 (0.910, 0.955)
+BAR = 0.7
+MARGIN = 0.5  # over the untrained Phi (measured 0.075)
 
 
 def readme_example() -> str:
@@ -34,7 +36,12 @@ def readme_example() -> str:
 def test_readme_example_runs_and_plans(tmp_path):
   script = tmp_path / "readme_example.py"
   script.write_text(readme_example())
-  env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+  # the tests' persistent compile cache in the child too (as
+  # tests/test_benchmark.py): a warm rerun skips the example's compiles
+  env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
+             JAX_COMPILATION_CACHE_DIR=os.path.join(REPO_ROOT, ".jax_cache"),
+             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+             JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
   proc = subprocess.run([sys.executable, str(script)], cwd=REPO_ROOT,
                         env=env, capture_output=True, text=True,
                         timeout=600, check=False)
