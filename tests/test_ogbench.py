@@ -816,6 +816,7 @@ def test_experiments_run_smoke(medium10, tmp_path):
   assert (workdir / "config.json").exists()
   assert (workdir / "metrics.jsonl").stat().st_size > 0
   assert (workdir / "embedding.npy").exists()
+  assert (workdir / "episodes.png").read_bytes()[:4] == b"\x89PNG"
   assert "success_rate" in proc.stdout
 
 
