@@ -61,38 +61,25 @@ def test_margins_with_dqn_and_without():
   assert m["margin_passive"] == pytest.approx(0.95 - 0.3)
 
 
-# The suite's cells take nav.py's smoke configs and the suite config has no
-# flag for their settings; the binary is started through this launcher,
-# which shortens every cell (the binary looks nav.get_config up when it
-# runs). Measured at these settings: plan2vec 1.00, random 0.05,
+# The suite's cells take nav.py's smoke configs, shortened further through
+# --config.cell_overrides (the suite's 10-minute budget). Measured at these settings: plan2vec 1.00, random 0.05,
 # sptm_1step 0.23 on open_room state seed 0 (2000 / 2000 steps: 0.995).
 SHORT_CELLS = {"local_metric.steps": 1000, "plan2vec.steps": 500,
                "plan2vec.checkpoint_every": 500, "eval.episodes": 100,
                "eval.vae_steps": 100}
-LAUNCHER = f"""
-import runpy
-from experiments.configs import nav
-smoke = nav.get_config
-def get_config(arg):
-  config = smoke(arg)
-  for key, value in {SHORT_CELLS!r}.items():
-    group, field = key.split(".")
-    config[group][field] = value
-  return config
-nav.get_config = get_config
-runpy.run_module("experiments.table1", run_name="__main__", alter_sys=True)
-"""
 
 
 @pytest.mark.slow
 def test_table1_smoke_end_to_end(tmp_path):
   out = tmp_path / "t1"
-  cmd = [sys.executable, "-c", LAUNCHER, f"--workdir={out}",
+  cmd = [sys.executable, "-m", "experiments.table1", f"--workdir={out}",
          "--config=experiments/configs/table1_suite.py:smoke",
          "--config.layouts=open_room", "--config.obs=state",
          "--config.dqn=False", "--config.sample_rollouts=20",
          "--config.seeds=0", "--config.sample_seeds=0",
-         "--config.cost_rollouts=30,60", "--config.cost_queries=3"]
+         "--config.cost_rollouts=30,60", "--config.cost_queries=3",
+         "--config.cell_overrides=" + repr(tuple(
+             f"{k}={v}" for k, v in SHORT_CELLS.items()))]
   proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900,
                         check=False,
                         cwd=os.path.dirname(os.path.dirname(__file__)))

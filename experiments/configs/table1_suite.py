@@ -30,6 +30,9 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c.seeds = (0, 1, 2)
   c.smoke = smoke  # cells use nav.py's "<layout>_<obs>,smoke" configs
   c.baselines = ("sptm_1step", "sptm_full", "vae", "random", "oracle")
+  # "dotted.key=value" strings applied to every cell's nav.py config (e.g.
+  # shorter trainings for a quick check: local_metric.steps=1000)
+  c.cell_overrides = ()
   # A finished cell (results.json, DQN json) whose commit or config is not
   # the current one: "error" (stop and say so), "rerun" (delete it and run
   # it again) or "reuse" (keep it knowingly).

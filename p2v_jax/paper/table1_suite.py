@@ -31,6 +31,7 @@ import numpy as np
 
 from p2v_jax import files
 from p2v_jax import pipeline
+from p2v_jax.paper import seed_sweeps
 from p2v_jax.eval import planning_cost
 from p2v_jax.paper import tables as table_lib
 
@@ -102,6 +103,7 @@ class Suite:
                              (",smoke" if self.spec.smoke else ""))
     config.seed, config.quiet, config.figures = seed, True, True
     config.eval.baselines = tuple(self.spec.baselines)
+    seed_sweeps.apply_overrides(config, list(self.spec.cell_overrides))
     if n_rollouts is not None:
       config.data.n_rollouts = n_rollouts
     return config
