@@ -128,6 +128,11 @@ def test_image_smoke_run_learns(tmp_path):
   config = nav.get_config("c_maze_image,smoke")
   config.quiet = True
   config.figures = False
+  # shorter than the smoke config (the suite's 10-minute budget)
+  config.local_metric.steps = 1000
+  config.plan2vec.steps = 1000
+  config.eval.episodes = 100
+  config.eval.vae_steps = 100
   results = pipeline.train_and_evaluate(config, str(tmp_path), make_dataset,
                                         make_heldout=make_heldout)
   assert results["local_metric"]["accuracy"] >= 0.9
