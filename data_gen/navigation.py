@@ -288,8 +288,10 @@ def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
   Returns:
     TrajectoryDataset with N = R * L frames: obs float32 [N, 2] (state) or
     uint8 [N, S, S] (image), pos float32 [N, 2] (agent x, y), traj_id int32
-    [N] (rollout index), t int32 [N] (0 .. L - 1), and meta describing the
-    run (for images also the camera and the render throughput).
+    [N] (rollout index), t int32 [N] (0 .. L - 1), actions float32 [N, 2]
+    (ACTION_SET[a] taken at each frame; zeros on a rollout's last), and
+    meta describing the run (for images also the camera and the render
+    throughput).
 
   Raises:
     ValueError: unsupported obs, non-positive sizes.
@@ -352,12 +354,17 @@ def generate(layout: layouts_lib.Layout, n_rollouts: int = 1000,
         render_s=render_s,
         render_fps=len(xy) / max(render_s, 1e-9),
     )
+  # the action taken at each frame (ACTION_SET vectors); a rollout's last
+  # frame takes none (zeros)
+  taken = np.zeros((n_rollouts, rollout_len, 2), np.float32)
+  taken[:, :-1] = ACTION_SET[actions]
   return TrajectoryDataset(
       obs=observations,
       traj_id=np.repeat(np.arange(n_rollouts, dtype=np.int32), rollout_len),
       t=np.tile(np.arange(rollout_len, dtype=np.int32), n_rollouts),
       pos=xy.copy(),
-      meta=meta)
+      meta=meta,
+      actions=taken.reshape(-1, 2))
 
 
 def step_size_mean(layout: layouts_lib.Layout, positions: np.ndarray,

@@ -305,6 +305,14 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
         "eval_heldout", lambda: evaluation.evaluate_heldout(
             config, load_heldout(config, workdir, make_heldout), metric,
             lm_params, net, params, graph, ds, inputs))
+  if config.eval.get("closed_loop_episodes", 0):
+    # pylint: disable-next=import-outside-toplevel
+    from p2v_jax.eval import closed_loop
+    results["closed_loop"] = timed("eval_closed_loop", lambda: closed_loop
+                                   .evaluate(config, ds, metric, lm_params,
+                                             net, params, inputs, graph,
+                                             workdir, writer))
+    log(f"[closed_loop] {results['closed_loop']}")
   results.update(files.provenance(config))  # commit, dirty, config, versions
   results.update(graph=graph_stats, local_metric=accuracy,
                  compile=compile_stats.summary(),

@@ -30,6 +30,8 @@ def tiny_config(**overrides):
 
 
 SHORT = {"local_metric.steps": 1000, "plan2vec.steps": 1000}
+# a few closed-loop-v1 episodes, for the results.json key (not a score)
+CLOSED_LOOP = {"eval.closed_loop_episodes": 6, "eval.closed_loop_steps": 60}
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +39,7 @@ def smoke_run(tmp_path_factory):
   workdir = str(tmp_path_factory.mktemp("smoke"))
   # half the smoke config's training (measured: success 0.98, random
   # 0.075, sptm_1step 0.235, metric accuracy 0.979; 2000 / 2000: 0.995)
-  config = tiny_config(**SHORT)
+  config = tiny_config(**SHORT, **CLOSED_LOOP)
   results = pipeline.train_and_evaluate(config, workdir, make_dataset)
   return workdir, results
 
@@ -64,14 +66,24 @@ def test_smoke_run_writes_the_workdir_contract(smoke_run):
     assert key in results
   with open(os.path.join(workdir, "results.json")) as f:
     assert json.load(f)["success_rate"] == results["success_rate"]
-  config = tiny_config(**SHORT)
+  loop = results["closed_loop"]
+  assert set(loop) >= {"success_rate", "episodes", "success_ci95"}
+  assert loop["episodes"] == 6 and loop["protocol"] == "closed-loop-v1"
+  low, high = loop["success_ci95"]
+  assert 0.0 <= low <= loop["success_rate"] <= high <= 1.0
+  assert 0 <= loop["mean_steps"] <= 60
+  assert "eval_closed_loop" in results["timings_s"]
+  assert 0.0 <= results["feasible_success_rate"] <= results["success_rate"]
+  assert 0.0 <= results["feasible_hop_fraction"] <= 1.0
+  config = tiny_config(**SHORT, **CLOSED_LOOP)
   emb = np.load(os.path.join(workdir, "embedding.npy"))
   assert emb.dtype == np.float32
   assert emb.shape == (config.data.n_rollouts * config.data.rollout_len,
                        config.plan2vec.latent)
   with open(os.path.join(workdir, "metrics.jsonl")) as f:
     rows = [json.loads(line) for line in f]
-  assert {r["stage"] for r in rows} == {"local_metric", "plan2vec"}
+  assert {r["stage"] for r in rows} == {"local_metric", "plan2vec",
+                                       "controller"}
   assert os.path.isdir(os.path.join(workdir, "checkpoints", "local_metric"))
   assert os.path.isdir(os.path.join(workdir, "checkpoints", "plan2vec"))
   for name in ("local_metric_vs_distance", "graph", "value_map", "embedding",

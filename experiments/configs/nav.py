@@ -109,6 +109,27 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.eval.heldout_rollouts = 100
   c.eval.heldout_seed = 777
 
+  # closed-loop-v1 (p2v_jax/eval/closed_loop.py): the agent executes its
+  # plans in the env, from starts and to goals that are not dataset frames
+  # (state input; 0 episodes: off). Agent and controller settings are the
+  # OGBench agent's, the controller's offsets cut to the 10-frame rollouts.
+  c.eval.closed_loop_episodes = 0 if image else 200
+  c.eval.closed_loop_steps = 200  # env steps (c_maze's longest trip ~60)
+  c.eval.closed_loop_seed = 4040
+  c.controller = ml_collections.ConfigDict()
+  c.controller.hidden = (256, 256)
+  c.controller.max_offset = 3  # target frames 1..3 ahead in training
+  c.controller.steps = 3000
+  c.controller.batch_size = 512
+  c.controller.learning_rate = 1e-3
+  c.agent = ml_collections.ConfigDict()
+  c.agent.prefilter = 128
+  c.agent.lookahead = 2
+  c.agent.margin = 0.5
+  c.agent.commit_to_goal = True
+  c.agent.hold_steps = 10
+  c.agent.reach_score = 0.5
+
   if image:
     c.local_metric.batch_size = 128
     c.local_metric.steps = 2000
@@ -133,6 +154,8 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.plan2vec.checkpoint_every = 1000
     c.eval.episodes = 200
     c.eval.vae_steps = 300
+    c.eval.closed_loop_episodes = 0  # the suite's budget; tests set it
+    c.controller.steps = 500
     if image:
       c.plan2vec.steps = 2000
   return c

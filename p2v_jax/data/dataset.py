@@ -8,6 +8,9 @@ A dataset is a set of observation sequences. Arrays (N = total frames):
   pos      float32 [N, 2] (optional) ground truth, for evaluation and figures only
   segments float32 [N, S, 2] (optional) ground truth shape of a deformable
            object (rope segment positions), for evaluation and figures only
+  actions  float32 [N, A] (optional) the action taken at each frame (toward
+           the next; a trajectory's last row is unused): trains only a
+           low-level controller, never the local metric, graph or Phi
   meta     JSON string (source, layout, seed, step size, ...)
 
 Frames of one trajectory are stored contiguously in increasing `t`, so the
@@ -46,6 +49,7 @@ class TrajectoryDataset:
   pos: np.ndarray | None = None
   segments: np.ndarray | None = None
   meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+  actions: np.ndarray | None = None
 
   def __post_init__(self):
     validate(self, source="<in-memory dataset>")
@@ -81,7 +85,8 @@ class TrajectoryDataset:
         obs=self.obs[mask], traj_id=self.traj_id[mask], t=self.t[mask],
         pos=None if self.pos is None else self.pos[mask],
         segments=None if self.segments is None else self.segments[mask],
-        meta=dict(self.meta))
+        meta=dict(self.meta),
+        actions=None if self.actions is None else self.actions[mask])
 
   def save(self, path: str | os.PathLike) -> None:
     """Writes the `.npz` atomically (temporary name, then rename)."""
@@ -91,6 +96,8 @@ class TrajectoryDataset:
       arrays["pos"] = self.pos
     if self.segments is not None:
       arrays["segments"] = self.segments
+    if self.actions is not None:
+      arrays["actions"] = self.actions
     atomic_savez(path, **arrays)
 
   @classmethod
@@ -127,7 +134,8 @@ class TrajectoryDataset:
     obj = object.__new__(cls)
     for k, v in dict(obs=arrays["obs"], traj_id=arrays["traj_id"],
                      t=arrays["t"], pos=arrays.get("pos"),
-                     segments=arrays.get("segments"), meta=meta).items():
+                     segments=arrays.get("segments"), meta=meta,
+                     actions=arrays.get("actions")).items():
       object.__setattr__(obj, k, v)
     validate(obj, source=path)
     return obj
@@ -181,6 +189,14 @@ def validate(ds: TrajectoryDataset, source: str) -> None:
            f"{getattr(seg, 'dtype', type(seg))} {getattr(seg, 'shape', '')}")
     if not np.all(np.isfinite(seg)):
       fail("'segments' contains NaN or inf")
+  act = ds.actions
+  if act is not None:
+    if (not isinstance(act, np.ndarray) or act.dtype != np.float32
+        or act.ndim != 2 or act.shape[0] != n):
+      fail(f"'actions' must be float32 [{n}, A], got "
+           f"{getattr(act, 'dtype', type(act))} {getattr(act, 'shape', '')}")
+    if not np.all(np.isfinite(act)):
+      fail("'actions' contains NaN or inf")
   if n > 1:
     same = traj_id[1:] == traj_id[:-1]
     if np.any(same & (t[1:] != t[:-1] + 1)):

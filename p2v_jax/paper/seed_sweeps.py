@@ -54,6 +54,9 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
          lambda r: r.get("feasible_hop_fraction", np.nan)),
         ("feasible_success_rate",
          lambda r: r.get("feasible_success_rate", np.nan)),
+        # closed-loop-v1 (navigation, state input; else NaN)
+        ("closed_loop_success_rate",
+         lambda r: r.get("closed_loop", {}).get("success_rate", np.nan)),
     ):
       vals = np.array([get(r) for r in sel], float)
       entry[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)),
@@ -70,7 +73,8 @@ def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
   names = sorted({k[len("baseline_"):] for e in summary for k in e
                   if k.startswith("baseline_")})
   head = ["config", "nodes", "seeds", "success", "min", "feasible hops",
-          "feasible-only success", "path_ratio", "total s", "lm acc"] + names
+          "feasible-only success", "closed loop", "path_ratio", "total s",
+          "lm acc"] + names
   lines = ["| " + " | ".join(head) + " |",
            "|" + "---|" * len(head)]
   for e in summary:
@@ -78,6 +82,7 @@ def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
     cells = [e["config"], str(e["nodes"]), str(len(e["seeds"])),
              fmt(e["success_rate"]), f"{e['success_rate']['min']:.3f}",
              fmt(e["feasible_hop_fraction"]), fmt(e["feasible_success_rate"]),
+             fmt(e["closed_loop_success_rate"]),
              f"{e['path_ratio']['mean']:.3f}",
              f"{e['total_s']['mean']:.1f}",
              f"{e['local_metric_accuracy']['mean']:.3f}"]

@@ -1,0 +1,151 @@
+"""`closed-loop-v1`: the agent executes its plans in the navigation env.
+
+clean-v1 scores greedy walks on the learned graph between dataset frames.
+Here the same agent as on OGBench (p2v_jax/agent.py: localise on the
+graph, plan a waypoint, an inverse-dynamics controller turns it into an
+action) acts in the MuJoCo navigation scene (data_gen/nav_env.py) from
+starts and to goals drawn uniformly in free space with their own seed, so
+neither is a dataset frame. An episode succeeds when the true position is
+within `eval.success_radius` of the goal within `eval.closed_loop_steps`
+env steps. The controller is fitted to the dataset's `actions` (the only
+use of actions); its continuous output is executed as the env's discrete
+action nearest to it in direction. State input only for now.
+
+Ground truth (the env's positions) scores episodes and nothing else.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from p2v_jax import agent as agent_lib
+from p2v_jax import controller as controller_lib
+from p2v_jax import planning
+from p2v_jax import plan2vec as p2v_lib
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
+from p2v_jax.metric_writer import MetricWriter
+
+PROTOCOL = "closed-loop-v1"
+
+
+def nearest_actions(actions: np.ndarray, action_set: np.ndarray
+                    ) -> np.ndarray:
+  """int [B]: for each continuous action [B, A], the row of `action_set`
+  [K, A] with the largest cosine to it (ties: the first)."""
+  a = np.asarray(actions, np.float64)
+  s = np.asarray(action_set, np.float64)
+  cos = (a @ s.T) / (np.linalg.norm(a, axis=1, keepdims=True) + 1e-9) \
+      / np.linalg.norm(s, axis=1)[None]
+  return np.argmax(cos, axis=1)
+
+
+def train_controller(config, ds: TrajectoryDataset, workdir: str,
+                     writer: MetricWriter | None) -> controller_lib.Controller:
+  if ds.actions is None:
+    raise DataError("closed-loop evaluation needs the dataset's 'actions' "
+                    "(datasets written before they were recorded lack "
+                    "them: generate it again)")
+  c = config.controller
+  return controller_lib.train(
+      ds.obs, ds.actions, ds.traj_id, hidden=tuple(c.hidden),
+      max_offset=c.max_offset, steps=c.steps, batch_size=c.batch_size,
+      learning_rate=c.learning_rate, seed=config.seed + 11,
+      workdir=workdir, writer=writer, quiet=config.quiet)
+
+
+def build_agent(config, metric, lm_params, net, params, inputs, graph,
+                control: controller_lib.Controller) -> agent_lib.Agent:
+  node_obs = jnp.asarray(inputs)
+  a = config.agent
+  return agent_lib.Agent(
+      metric=metric, lm_params=lm_params, phi_net=net, phi_params=params,
+      controller_net=control.net, controller_params=control.params,
+      graph=graph, node_obs=node_obs,
+      node_emb=p2v_lib.embed_nodes(net, params, node_obs),
+      node_ok=jnp.asarray(agent_lib.largest_component(graph)),
+      prefilter=a.prefilter, lookahead=a.lookahead, full_speed=True,
+      margin=a.margin, commit_to_goal=a.commit_to_goal,
+      hold_steps=a.hold_steps, reach_score=a.reach_score)
+
+
+def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
+                 goals: np.ndarray, max_steps: int,
+                 action_set: np.ndarray) -> dict[str, np.ndarray]:
+  """Lockstep episodes in a batched NavEnv (B = env.num_envs).
+
+  Args:
+    env: data_gen.nav_env.NavEnv with B agents.
+    starts, goals: float [B, 2] positions (ground truth, placed by the env).
+    action_set: float [K, 2] the env's discrete actions.
+
+  Returns:
+    success bool [B], steps int [B] (env steps taken).
+  """
+  obs, goal_obs = env.reset(starts, goals)
+  b = len(obs)
+  goal_nodes = agent.localise(goal_obs)
+  plans = agent_lib.EpisodePlans(agent, goal_nodes)
+  tables = jnp.asarray(plans.tables)
+  cost_to_go = jnp.asarray(plans.costs) if agent.margin > 0 else None
+  use_plan = np.ones(b, bool)
+  active = ~env.success(obs, goal_obs)
+  success = ~active
+  homing = np.zeros(b, bool)
+  held_waypoint = np.zeros_like(obs)
+  held_for = np.full(b, 1 << 30)
+  steps = np.zeros(b, np.int64)
+  for _ in range(max_steps):
+    if not active.any():
+      break
+    held = ((held_waypoint, held_for < agent.hold_steps)
+            if agent.hold_steps > 0 else None)
+    out = agent.act(obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go,
+                    homing if agent.commit_to_goal else None, held)
+    homing |= out["reached"]
+    held_waypoint = out["waypoint"]
+    held_for = np.where(out["renewed"], 1, held_for + 1)
+    obs = env.step(nearest_actions(out["action"], action_set), active)
+    steps += active
+    reached = env.success(obs, goal_obs) & active
+    success |= reached
+    active &= ~reached
+  return dict(success=success, steps=steps)
+
+
+def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
+             inputs: np.ndarray, graph, workdir: str,
+             writer: MetricWriter | None = None) -> dict[str, Any]:
+  """results.json's `closed_loop` for a navigation run (state input).
+
+  Returns:
+    {"protocol", "success_rate", "episodes", "success_ci95",
+     "mean_steps", "max_steps", "seed"}.
+  """
+  # pylint: disable-next=import-outside-toplevel
+  from data_gen import nav_env, navigation
+  if config.obs != "state":
+    raise ValueError("closed-loop evaluation is implemented for state "
+                     "input only (eval.closed_loop_episodes=0 for images)")
+  e = config.eval
+  control = train_controller(config, ds, workdir, writer)
+  agent = build_agent(config, metric, lm_params, net, params, inputs, graph,
+                      control)
+  layout = ds.meta.get("layout", config.layout)
+  env = nav_env.NavEnv(layout, e.closed_loop_episodes,
+                       seed=e.closed_loop_seed,
+                       success_radius=e.success_radius)
+  n = e.closed_loop_episodes
+  rng = np.random.default_rng(e.closed_loop_seed)
+  starts = env.sample_free(n, rng)
+  goals = env.sample_free(n, rng)
+  out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
+                     navigation.ACTION_SET)
+  total = int(out["success"].sum())
+  return dict(protocol=PROTOCOL, success_rate=total / n, episodes=n,
+              success_ci95=list(planning.wilson_interval(total, n)),
+              mean_steps=float(out["steps"].mean()),
+              max_steps=int(e.closed_loop_steps),
+              seed=int(e.closed_loop_seed))

@@ -1,0 +1,84 @@
+"""closed-loop-v1: the agent acting in the navigation env."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from data_gen import render  # noqa: F401  sets MUJOCO_GL before mujoco
+from data_gen import nav_env
+from data_gen import navigation
+from experiments.configs import nav
+from p2v_jax import controller as controller_lib
+from p2v_jax import graph as graph_lib
+from p2v_jax import models
+from p2v_jax import plan2vec as p2v_lib
+from p2v_jax.agent import Agent
+from p2v_jax.eval import closed_loop
+
+
+def test_nearest_actions_by_direction():
+  got = closed_loop.nearest_actions(
+      np.array([[1.0, 0.0], [0.3, 0.29], [-0.01, -2.0], [0.0, 0.0]]),
+      navigation.ACTION_SET)
+  np.testing.assert_array_equal(navigation.ACTION_SET[got[:3]],
+                                [[0.5, 0.0], [0.5, 0.5], [0.0, -0.5]])
+  assert 0 <= got[3] < len(navigation.ACTION_SET)  # no direction: any
+
+
+def test_generated_navigation_data_records_actions():
+  layout = nav_env.NavEnv("open_room", 1, seed=0).layout
+  ds = navigation.generate(layout, n_rollouts=5, rollout_len=4, seed=3)
+  assert ds.actions.shape == (20, 2) and ds.actions.dtype == np.float32
+  last = ds.t == 3
+  assert np.all(ds.actions[last] == 0)
+  assert all(tuple(a) in set(map(tuple, navigation.ACTION_SET))
+             for a in ds.actions[~last])
+
+
+@pytest.fixture(scope="module")
+def open_room_agent():
+  """Nodes on a grid over open_room with a 4-neighbour graph, an untrained
+  local metric and Phi, and a controller fitted to random rollouts."""
+  env = nav_env.NavEnv("open_room", 1, seed=0)
+  ds = navigation.generate(env.layout, n_rollouts=300, rollout_len=10,
+                           seed=1)
+  control = controller_lib.train(ds.obs, ds.actions, ds.traj_id,
+                                 hidden=(64, 64), max_offset=3, steps=500,
+                                 batch_size=256, quiet=True)
+  side = np.linspace(-0.2, 0.2, 9)
+  node_obs = np.array([(x, y) for x in side for y in side], np.float32)
+  n = len(node_obs)
+  idx = np.zeros((n, 4), np.int32)
+  mask = np.zeros((n, 4), bool)
+  for i, (x, y) in enumerate(node_obs):
+    near = np.nonzero(np.isclose(np.abs(node_obs - (x, y)).sum(1), 0.05,
+                                 atol=1e-4))[0]
+    idx[i, :len(near)], mask[i, :len(near)] = near, True
+    idx[i, len(near):] = i
+  graph = graph_lib.Graph(jnp.asarray(idx), jnp.ones((n, 4), jnp.float32),
+                          jnp.asarray(mask))
+  config = nav.get_config("open_room_state,smoke")
+  metric, lm_params = models.build_local_metric(config, node_obs, 0)
+  net, params = models.build_embedding(config, node_obs, 1)
+  return env, Agent(
+      metric=metric, lm_params=lm_params, phi_net=net, phi_params=params,
+      controller_net=control.net, controller_params=control.params,
+      graph=graph, node_obs=jnp.asarray(node_obs),
+      node_emb=p2v_lib.embed_nodes(net, params, jnp.asarray(node_obs)),
+      prefilter=8, lookahead=2, full_speed=True, commit_to_goal=True)
+
+
+def test_closed_loop_episodes_in_the_navigation_env(open_room_agent):
+  _, agent = open_room_agent
+  env = nav_env.NavEnv("open_room", 3, seed=0)
+  starts = np.array([[-0.15, -0.15], [0.1, 0.0], [0.0, 0.0]])
+  goals = np.array([[-0.05, -0.15], [0.1, 0.1], [0.01, 0.0]])
+  out = closed_loop.run_episodes(env, agent, starts, goals, max_steps=40,
+                                 action_set=navigation.ACTION_SET)
+  # the third starts inside its goal's radius: success with no step taken
+  np.testing.assert_array_equal(out["success"], [True, True, True])
+  assert out["steps"][2] == 0 and np.all(out["steps"][:2] >= 1)
+  assert np.all(out["steps"] <= 40)
+  stuck = closed_loop.run_episodes(env, agent, starts, goals, max_steps=1,
+                                   action_set=navigation.ACTION_SET)
+  np.testing.assert_array_equal(stuck["success"], [False, False, True])
