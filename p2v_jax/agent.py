@@ -72,6 +72,9 @@ class Agent:
   # within reach_score (0: a new waypoint every step)
   hold_steps: int = 0
   reach_score: float = 0.5
+  # > 0: the waypoint is the furthest of the `lookahead` hops that the
+  # metric scores within this (see `agent_step`); 0: the last of them
+  waypoint_score: float = 0.0
   # an episode whose cost-to-go sets no new low for this many steps stops
   # trusting where it localised and the edges toward its waypoint, for that
   # episode only, and replans (0: never); see `EpisodePlans`
@@ -116,6 +119,7 @@ class Agent:
                                    jnp.asarray(held[1])),
         prefilter=self.prefilter, lookahead=self.lookahead,
         full_speed=self.full_speed, reach_score=self.reach_score,
+        waypoint_score=self.waypoint_score,
         margin=self.margin if cost_to_go is not None else 0.0)
     return jax.device_get(out)
 
@@ -317,14 +321,20 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
-    "full_speed", "margin", "reach_score"))
+    "full_speed", "margin", "reach_score", "waypoint_score"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
                homing=None, held=None, *, prefilter: int, lookahead: int,
                full_speed: bool = False, margin: float = 0.0,
-               reach_score: float = 0.5):
+               reach_score: float = 0.5, waypoint_score: float = 0.0):
   """One closed-loop step for B episodes.
+
+  The waypoint is `lookahead` hops along the way to the goal; with
+  `waypoint_score` > 0, the furthest of those hops that the local metric
+  (and every hop before it) scores within `waypoint_score` of the
+  observation (at least the first): a reach measured by the metric, not a
+  hop count, so it does not shrink where the graph's nodes are dense.
 
   With `full_speed` the controller's action is rescaled so its largest
   component is 1: the direction is the controller's, the speed the most
@@ -364,13 +374,23 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
       planned = table[w]
       greedy = greedy_hop(graph, node_emb, w, goal_e)
       nxt = jnp.where(plan & (planned >= 0), planned, greedy)
-      return (nxt, reached | (nxt == goal)), None
-    (w, reached), _ = jax.lax.scan(hop, (start, start == goal), None,
-                                   length=lookahead)
-    return w, reached
+      reached = reached | (nxt == goal)
+      return (nxt, reached), (nxt, reached)
+    _, path = jax.lax.scan(hop, (start, start == goal), None,
+                           length=lookahead)
+    return path  # (nodes int32 [L], reached bool [L])
 
-  waypoint_node, reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
-                                         use_plan)
+  path, path_reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
+                                     use_plan)  # [B, L] each
+  hops = jnp.full(obs.shape[0], lookahead - 1)
+  if waypoint_score > 0:  # the furthest hop the metric scores within reach
+    b, length = path.shape
+    within = metric.scores(lm_params, jnp.repeat(obs, length, axis=0),
+                           node_obs[path.reshape(-1)]
+                           ).reshape(b, length) <= waypoint_score
+    hops = jnp.maximum(jnp.sum(jnp.cumprod(within, axis=1), axis=1) - 1, 0)
+  waypoint_node = jnp.take_along_axis(path, hops[:, None], 1)[:, 0]
+  reached = jnp.take_along_axis(path_reached, hops[:, None], 1)[:, 0]
   if homing is not None:
     reached = reached | homing
   waypoint = jnp.where(reached[:, None], goal_obs, node_obs[waypoint_node])

@@ -342,15 +342,16 @@ class TrainedRun:
 
 
 def load_trained(config: ml_collections.ConfigDict,
-                 workdir: str) -> TrainedRun:
+                 workdir: str, ignore: tuple[str, ...] = ()) -> TrainedRun:
   """Restores the local metric, graph and Phi of a finished run.
 
   The workdir must hold a finished run of this config (results.json
-  present); nothing is retrained: each stage restores its last checkpoint.
+  present; keys in `ignore` may differ, see `write_config`); nothing is
+  retrained: each stage restores its last checkpoint.
   """
   if not os.path.exists(os.path.join(workdir, "results.json")):
     raise ValueError(f"{workdir}: no finished run (results.json missing)")
-  write_config(config, workdir, check_only=True)
+  write_config(config, workdir, check_only=True, ignore=ignore)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"),
                         enabled=False)
   ds = load_dataset(config, workdir, None)

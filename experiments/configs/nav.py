@@ -129,6 +129,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.agent.commit_to_goal = True
   c.agent.hold_steps = 10
   c.agent.reach_score = 0.5
+  # the waypoint: the furthest of `lookahead` hops the metric scores within
+  # this (0: always the lookahead-th hop)
+  c.agent.waypoint_score = 0.0
 
   if image:
     c.local_metric.batch_size = 128

@@ -16,12 +16,15 @@ Ground truth (the env's positions) scores episodes and nothing else.
 
 from __future__ import annotations
 
+import json
+import os
 from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 
 from p2v_jax import agent as agent_lib
+from p2v_jax import files
 from p2v_jax import controller as controller_lib
 from p2v_jax import planning
 from p2v_jax import plan2vec as p2v_lib
@@ -68,7 +71,8 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       node_ok=jnp.asarray(agent_lib.largest_component(graph)),
       prefilter=a.prefilter, lookahead=a.lookahead, full_speed=True,
       margin=a.margin, commit_to_goal=a.commit_to_goal,
-      hold_steps=a.hold_steps, reach_score=a.reach_score)
+      hold_steps=a.hold_steps, reach_score=a.reach_score,
+      waypoint_score=a.waypoint_score)
 
 
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
@@ -149,3 +153,25 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
               mean_steps=float(out["steps"].mean()),
               max_steps=int(e.closed_loop_steps),
               seed=int(e.closed_loop_seed))
+
+
+# settings closed-loop-v1 reads that leave the trained stages unchanged
+TEST_TIME = ("agent", "controller", "quiet", "figures",
+             "eval.closed_loop_episodes", "eval.closed_loop_steps",
+             "eval.closed_loop_seed")
+
+
+def evaluate_workdir(config, workdir: str) -> dict[str, Any]:
+  """closed-loop-v1 for a finished navigation run, with `config`'s agent,
+  controller and closed-loop settings (which may differ from the run's):
+  restores the trained stages (pipeline.load_trained), fits or restores
+  the controller, writes WORKDIR/closed_loop.json and returns it."""
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax import pipeline
+  run = pipeline.load_trained(config, workdir, ignore=TEST_TIME)
+  result = evaluate(config, run.dataset, run.metric, run.lm_params, run.net,
+                    run.params, run.inputs, run.graph, workdir)
+  result.update(agent=config.agent.to_dict(), **files.provenance(config))
+  files.write_text(os.path.join(workdir, "closed_loop.json"),
+                   json.dumps(result, indent=2, sort_keys=True))
+  return result
