@@ -59,6 +59,8 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
          lambda r: r.get("closed_loop", {}).get("success_rate", np.nan)),
     ):
       vals = np.array([get(r) for r in sel], float)
+      if np.isnan(vals).all():
+        continue  # measured by none of these runs
       entry[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)),
                     "min": float(np.min(vals)), "max": float(np.max(vals))}
     for name in sel[0].get("baselines", {}):
@@ -78,11 +80,12 @@ def markdown(summary: list[dict[str, Any]], overrides: list[str]) -> str:
   lines = ["| " + " | ".join(head) + " |",
            "|" + "---|" * len(head)]
   for e in summary:
-    fmt = lambda d: f"{d['mean']:.3f} ± {d['std']:.3f}"
+    fmt = lambda d: f"{d['mean']:.3f} ± {d['std']:.3f}" if d else "–"
     cells = [e["config"], str(e["nodes"]), str(len(e["seeds"])),
              fmt(e["success_rate"]), f"{e['success_rate']['min']:.3f}",
-             fmt(e["feasible_hop_fraction"]), fmt(e["feasible_success_rate"]),
-             fmt(e["closed_loop_success_rate"]),
+             fmt(e.get("feasible_hop_fraction")),
+             fmt(e.get("feasible_success_rate")),
+             fmt(e.get("closed_loop_success_rate")),
              f"{e['path_ratio']['mean']:.3f}",
              f"{e['total_s']['mean']:.1f}",
              f"{e['local_metric_accuracy']['mean']:.3f}"]
