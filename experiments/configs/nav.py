@@ -124,7 +124,10 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.controller.learning_rate = 1e-3
   c.agent = ml_collections.ConfigDict()
   c.agent.prefilter = 128
-  c.agent.lookahead = 2
+  # hops to the waypoint, chosen on validation episodes (closed_loop_seed
+  # 999, never 4040): on 10 000-frame graphs a hop is a fraction of an env
+  # step, so 2 hops put the waypoint on the agent (RESULTS.md)
+  c.agent.lookahead = 8
   c.agent.margin = 0.5
   c.agent.commit_to_goal = True
   c.agent.hold_steps = 10
