@@ -571,6 +571,43 @@ def test_agent_step_waypoints(maze_agent, control):
       atol=1e-4)
 
 
+def test_agent_step_waypoint_score_picks_the_furthest_hop_in_reach(
+    maze_agent):
+  """With waypoint_score, the waypoint is the furthest of `lookahead` hops
+  whose every hop so far the metric scores within it (at least one hop)."""
+  agent = dataclasses.replace(maze_agent, lookahead=4)
+  obs = _queries(agent, n=8, seed=5)
+  nodes = agent.localise(obs)
+  node_obs = np.asarray(agent.node_obs)
+  goal_nodes = np.random.default_rng(6).integers(
+      agent.graph.num_nodes, size=8).astype(np.int32)
+  goal_nodes[nodes == goal_nodes] = (goal_nodes[nodes == goal_nodes] + 1) \
+      % agent.graph.num_nodes
+  goal_obs = node_obs[goal_nodes] + 0.5
+  tables = agent.plan_tables(goal_nodes)
+  for threshold in (0.5, 1.0, 1e9):
+    picked = dataclasses.replace(agent, waypoint_score=threshold).act(
+        obs, goal_obs, goal_nodes, tables, np.ones(8, bool))
+    for i in range(8):
+      w, path = nodes[i], []
+      for _ in range(agent.lookahead):
+        w = tables[i, w]
+        path.append(w)
+      scores = np.asarray(agent.metric.scores(
+          agent.lm_params, jnp.asarray(np.repeat(obs[i:i + 1], 4, 0)),
+          jnp.asarray(node_obs[path])))
+      k = max(int(np.cumprod(scores <= threshold).sum()) - 1, 0)
+      reached = goal_nodes[i] in path[:k + 1]
+      expected = goal_obs[i] if reached else node_obs[path[k]]
+      np.testing.assert_allclose(picked["waypoint"][i], expected, atol=1e-6)
+  # a threshold every hop passes: the lookahead-th hop, as with it off
+  last = dataclasses.replace(agent, waypoint_score=0.0).act(
+      obs, goal_obs, goal_nodes, tables, np.ones(8, bool))
+  every = dataclasses.replace(agent, waypoint_score=1e9).act(
+      obs, goal_obs, goal_nodes, tables, np.ones(8, bool))
+  np.testing.assert_allclose(every["waypoint"], last["waypoint"])
+
+
 def test_agent_step_under_strict_rank_promotion(maze_agent):
   obs = _queries(maze_agent, n=2)
   goal_nodes = np.zeros(2, np.int32)
