@@ -135,6 +135,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # the waypoint: the furthest of `lookahead` hops the metric scores within
   # this (0: always the lookahead-th hop)
   c.agent.waypoint_score = 0.0
+  # stalled this many steps: stop trusting the node and the edges toward
+  # the waypoint, replan (agent.EpisodePlans; 0: never)
+  c.agent.prune_after = 0
 
   if image:
     c.local_metric.batch_size = 128

@@ -72,7 +72,7 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       prefilter=a.prefilter, lookahead=a.lookahead, full_speed=True,
       margin=a.margin, commit_to_goal=a.commit_to_goal,
       hold_steps=a.hold_steps, reach_score=a.reach_score,
-      waypoint_score=a.waypoint_score)
+      waypoint_score=a.waypoint_score, prune_after=a.prune_after)
 
 
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
@@ -107,10 +107,18 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     held = ((held_waypoint, held_for < agent.hold_steps)
             if agent.hold_steps > 0 else None)
     out = agent.act(obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go,
-                    homing if agent.commit_to_goal else None, held)
+                    homing if agent.commit_to_goal else None, held,
+                    plans.usable if agent.prune_after > 0 else None)
     homing |= out["reached"]
     held_waypoint = out["waypoint"]
-    held_for = np.where(out["renewed"], 1, held_for + 1)
+    pruned = plans.observe(out["node"], active)
+    if pruned.any():  # replanned: a new waypoint, and no blind homing
+      homing &= ~pruned
+      tables = jnp.asarray(plans.tables)
+      cost_to_go = (jnp.asarray(plans.localise_costs()) if agent.margin > 0
+                    else None)
+    held_for = np.where(out["renewed"] & ~pruned, 1, held_for + 1)
+    held_for = np.where(pruned, 1 << 30, held_for)
     obs = env.step(nearest_actions(out["action"], action_set), active)
     steps += active
     reached = env.success(obs, goal_obs) & active
