@@ -186,6 +186,54 @@ class EpisodePlans:
     return pruned
 
 
+class EpisodeDriver:
+  """One jitted agent call a step for B lockstep episodes, and the host
+  bookkeeping around it that every closed-loop evaluator shares: the held
+  waypoint, homing on the goal, and per-episode replanning
+  (`EpisodePlans`). The caller steps its envs with `step`'s actions and may
+  switch episodes to the planner through `use_plan`.
+  """
+
+  def __init__(self, agent: Agent, goal_obs: np.ndarray,
+               use_plan: np.ndarray):
+    """goal_obs [B, D]; use_plan bool [B] (follow plans, else greedy)."""
+    self.agent = agent
+    self.goal_obs = np.asarray(goal_obs, np.float32)
+    self.goal_nodes = agent.localise(self.goal_obs)
+    self.plans = EpisodePlans(agent, self.goal_nodes)
+    self.use_plan = np.asarray(use_plan, bool).copy()
+    b = len(self.goal_nodes)
+    self.homing = np.zeros(b, bool)
+    self.held_waypoint = np.zeros_like(self.goal_obs)
+    self.held_for = np.full(b, 1 << 30)  # no waypoint held yet
+    self._upload_plans()
+
+  def _upload_plans(self) -> None:
+    self.tables = jnp.asarray(self.plans.tables)
+    self.cost_to_go = (jnp.asarray(self.plans.localise_costs())
+                       if self.agent.margin > 0 else None)
+
+  def step(self, obs: np.ndarray, active: np.ndarray) -> dict:
+    """obs [B, D]; active bool [B] (episodes still running). Returns
+    `agent_step`'s host arrays (action, node, waypoint, ...)."""
+    a = self.agent
+    held = ((self.held_waypoint, self.held_for < a.hold_steps)
+            if a.hold_steps > 0 else None)
+    out = a.act(obs, self.goal_obs, self.goal_nodes, self.tables,
+                self.use_plan, self.cost_to_go,
+                self.homing if a.commit_to_goal else None, held,
+                self.plans.usable if a.prune_after > 0 else None)
+    self.homing |= out["reached"]
+    self.held_waypoint = out["waypoint"]
+    pruned = self.plans.observe(out["node"], active & self.use_plan)
+    self.held_for = np.where(out["renewed"] & ~pruned, 1, self.held_for + 1)
+    if pruned.any():  # replanned: a new waypoint, and no blind homing
+      self.homing &= ~pruned
+      self.held_for = np.where(pruned, 1 << 30, self.held_for)
+      self._upload_plans()
+    return out
+
+
 def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
   """For each goal node, every node's next hop on a least-cost path to it.
 

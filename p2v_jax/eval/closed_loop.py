@@ -90,35 +90,14 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
   """
   obs, goal_obs = env.reset(starts, goals)
   b = len(obs)
-  goal_nodes = agent.localise(goal_obs)
-  plans = agent_lib.EpisodePlans(agent, goal_nodes)
-  tables = jnp.asarray(plans.tables)
-  cost_to_go = jnp.asarray(plans.costs) if agent.margin > 0 else None
-  use_plan = np.ones(b, bool)
+  driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(b, bool))
   active = ~env.success(obs, goal_obs)
   success = ~active
-  homing = np.zeros(b, bool)
-  held_waypoint = np.zeros_like(obs)
-  held_for = np.full(b, 1 << 30)
   steps = np.zeros(b, np.int64)
   for _ in range(max_steps):
     if not active.any():
       break
-    held = ((held_waypoint, held_for < agent.hold_steps)
-            if agent.hold_steps > 0 else None)
-    out = agent.act(obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go,
-                    homing if agent.commit_to_goal else None, held,
-                    plans.usable if agent.prune_after > 0 else None)
-    homing |= out["reached"]
-    held_waypoint = out["waypoint"]
-    pruned = plans.observe(out["node"], active)
-    if pruned.any():  # replanned: a new waypoint, and no blind homing
-      homing &= ~pruned
-      tables = jnp.asarray(plans.tables)
-      cost_to_go = (jnp.asarray(plans.localise_costs()) if agent.margin > 0
-                    else None)
-    held_for = np.where(out["renewed"] & ~pruned, 1, held_for + 1)
-    held_for = np.where(pruned, 1 << 30, held_for)
+    out = driver.step(obs, active)
     obs = env.step(nearest_actions(out["action"], action_set), active)
     steps += active
     reached = env.success(obs, goal_obs) & active

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from p2v_jax import planning
-from p2v_jax.agent import Agent, EpisodePlans
+from p2v_jax.agent import Agent, EpisodeDriver
 
 NUM_TASKS = 5
 
@@ -60,17 +60,10 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
     obs.append(ob)
     goals.append(info["goal"])
   obs, goals = np.asarray(obs, np.float32), np.asarray(goals, np.float32)
-  goal_nodes = agent.localise(goals)
-  plans = EpisodePlans(agent, goal_nodes)
-  tables = jnp.asarray(plans.tables)
-  cost_to_go = jnp.asarray(plans.costs) if agent.margin > 0 else None
-  use_plan = np.full(b, mode == "plan")
+  driver = EpisodeDriver(agent, goals, np.full(b, mode == "plan"))
   best = np.full(b, np.inf)
   since_best = np.zeros(b, np.int64)
   active = np.ones(b, bool)
-  homing = np.zeros(b, bool)
-  held_waypoint = np.zeros_like(obs)
-  held_for = np.full(b, 1 << 30)  # no waypoint held yet
   success = np.zeros(b, bool)
   steps = np.zeros(b, np.int64)
   final_xy = np.zeros((b, 2))
@@ -78,31 +71,18 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
   start = time.perf_counter()
   t = 0
   while active.any():
-    held = ((held_waypoint, held_for < agent.hold_steps)
-            if agent.hold_steps > 0 else None)
-    out = agent.act(obs, goals, goal_nodes, tables, use_plan, cost_to_go,
-                    homing if agent.commit_to_goal else None, held,
-                    plans.usable if agent.prune_after > 0 else None)
-    homing |= out["reached"]
-    held_waypoint = out["waypoint"]
-    pruned = plans.observe(out["node"], active & use_plan)
-    if pruned.any():  # replanned: a new waypoint, and no blind homing
-      homing &= ~pruned
-      held_for = np.where(pruned, 1 << 30, held_for)
-      tables = jnp.asarray(plans.tables)
-      cost_to_go = (jnp.asarray(plans.localise_costs()) if agent.margin > 0
-                    else None)
+    out = driver.step(obs, active)
     if record:
       trace_xy.append(np.where(active[:, None], np.asarray(
           [env.unwrapped.get_xy() for env in envs]), np.nan))
-      trace_waypoint.append(np.where(active[:, None], held_waypoint, np.nan))
+      trace_waypoint.append(np.where(active[:, None], out["waypoint"],
+                                     np.nan))
       trace_node.append(np.where(active, out["node"], -1))
-    held_for = np.where(out["renewed"] & ~pruned, 1, held_for + 1)
     if mode == "greedy_then_plan":
       improved = out["phi_to_goal"] < best - 1e-6
       best = np.where(improved, out["phi_to_goal"], best)
       since_best = np.where(improved, 0, since_best + 1)
-      use_plan |= since_best >= patience
+      driver.use_plan |= since_best >= patience
     for i in np.nonzero(active)[0]:
       ob, _, terminated, truncated, info = envs[i].step(out["action"][i])
       obs[i] = ob
@@ -117,8 +97,8 @@ def run_episodes(make_env: Callable[[], object], agent: Agent,
             f"{int(active.sum())} running ({time.perf_counter() - start:.0f}"
             " s)", file=sys.stderr, flush=True)
   goal_xy = np.asarray([env.unwrapped.cur_goal_xy for env in envs])
-  out = dict(success=success, steps=steps, planned=use_plan.copy(),
-             prunes=plans.prunes,
+  out = dict(success=success, steps=steps, planned=driver.use_plan.copy(),
+             prunes=driver.plans.prunes,
              final_distance=np.linalg.norm(final_xy - goal_xy, axis=1))
   if record:
     out.update(xy=np.stack(trace_xy, 1), waypoint=np.stack(trace_waypoint, 1),
