@@ -114,7 +114,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # (state input; 0 episodes: off). Agent and controller settings are the
   # OGBench agent's, the controller's offsets cut to the 10-frame rollouts.
   c.eval.closed_loop_episodes = 0 if image else 200
-  c.eval.closed_loop_steps = 200  # env steps (c_maze's longest trip ~60)
+  c.eval.closed_loop_steps = 200  # env steps (c_maze episodes: 59 on average)
   c.eval.closed_loop_seed = 4040
   c.controller = ml_collections.ConfigDict()
   c.controller.hidden = (256, 256)
