@@ -90,6 +90,25 @@ class LocalMetric:
     return fn[self.loss_type](raw, label)
 
 
+@dataclasses.dataclass(frozen=True)
+class EncodedMetric:
+  """A siamese LocalMetric's scores on inputs it has already encoded.
+
+  `scores(params, z_a, z_b)` = the metric's score of the two observations
+  whose `encode` features are z_a, z_b [B, F]: what lets a consumer that
+  only holds features (the closed-loop agent on images, whose observations
+  are the conv features Phi reads) query the metric without re-encoding
+  frames. Only a metric whose query and key features are the same (the
+  siamese one) can be viewed this way.
+  """
+
+  metric: LocalMetric
+
+  def scores(self, params, z_a: jax.Array, z_b: jax.Array) -> jax.Array:
+    """[B, F] x [B, F] -> [B] scores."""
+    return self.metric.combine(params, z_a, z_b)
+
+
 @struct.dataclass
 class PairData:
   """Device copies of the observations and pair tables of one split."""

@@ -1,5 +1,7 @@
 """closed-loop-v1: the agent acting in the navigation env."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -82,3 +84,71 @@ def test_closed_loop_episodes_in_the_navigation_env(open_room_agent):
   stuck = closed_loop.run_episodes(env, agent, starts, goals, max_steps=1,
                                    action_set=navigation.ACTION_SET)
   np.testing.assert_array_equal(stuck["success"], [False, False, True])
+
+
+def blob_centres(frames):
+  """float32 [B, 2]: (row, column) centre of each frame's brightest pixels
+  (the agent): a hand-built image featurizer, a stand-in for the local
+  metric's conv features, that reads pixels only."""
+  frames = np.asarray(frames)
+  top = frames == frames.reshape(len(frames), -1).max(1)[:, None, None]
+  rows, cols = np.indices(frames.shape[1:])
+  count = top.sum((1, 2))
+  return np.stack([(top * rows).sum((1, 2)) / count,
+                   (top * cols).sum((1, 2)) / count], 1).astype(np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class PixelDistance:
+  """A local metric on blob centres: one unit per 5 pixels."""
+
+  def scores(self, params, a, b):
+    del params
+    return jnp.linalg.norm(a - b, axis=-1) / 5.0
+
+
+def test_closed_loop_episodes_from_rendered_frames():
+  """The image env: the agent sees only features of rendered frames (its
+  own and the goal's), nodes and controller live in those features."""
+  env = nav_env.ImageNavEnv("open_room", 3, seed=0, featurize=blob_centres,
+                            image_size=64)
+  try:
+    ds = navigation.generate(env.env.layout, n_rollouts=300, rollout_len=10,
+                             seed=1, obs="image")
+    inputs = blob_centres(ds.obs)
+    control = controller_lib.train(inputs, ds.actions, ds.traj_id,
+                                   hidden=(64, 64), max_offset=3, steps=500,
+                                   batch_size=256, quiet=True)
+    side = np.linspace(-0.2, 0.2, 9)
+    grid = np.array([(x, y) for x in side for y in side])
+    node_obs = blob_centres(env.frames(grid))
+    n = len(grid)
+    idx = np.zeros((n, 4), np.int32)
+    mask = np.zeros((n, 4), bool)
+    for i, p in enumerate(grid):
+      near = np.nonzero(np.isclose(np.abs(grid - p).sum(1), 0.05,
+                                   atol=1e-4))[0]
+      idx[i, :len(near)], mask[i, :len(near)] = near, True
+      idx[i, len(near):] = i
+    graph = graph_lib.Graph(jnp.asarray(idx), jnp.ones((n, 4), jnp.float32),
+                            jnp.asarray(mask))
+    config = nav.get_config("open_room_state,smoke")
+    net, params = models.build_embedding(config, node_obs, 1)
+    agent = Agent(
+        metric=PixelDistance(), lm_params=None, phi_net=net,
+        phi_params=params,
+        controller_net=control.net, controller_params=control.params,
+        graph=graph, node_obs=jnp.asarray(node_obs),
+        node_emb=p2v_lib.embed_nodes(net, params, jnp.asarray(node_obs)),
+        prefilter=8, lookahead=2, full_speed=True, commit_to_goal=True)
+    starts = np.array([[-0.15, -0.15], [0.1, 0.0], [0.0, 0.0]])
+    goals = np.array([[-0.05, -0.15], [0.1, 0.1], [0.01, 0.0]])
+    out = closed_loop.run_episodes(env, agent, starts, goals, max_steps=40,
+                                   action_set=navigation.ACTION_SET)
+    np.testing.assert_array_equal(out["success"], [True, True, True])
+    assert out["steps"][2] == 0 and np.all(out["steps"][:2] >= 1)
+    stuck = closed_loop.run_episodes(env, agent, starts, goals, max_steps=1,
+                                     action_set=navigation.ACTION_SET)
+    np.testing.assert_array_equal(stuck["success"], [False, False, True])
+  finally:
+    env.close()

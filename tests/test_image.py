@@ -37,6 +37,17 @@ def test_siamese_metric_is_a_distance_and_matches_its_encoder():
   np.testing.assert_allclose(np.asarray(metric.scores(params, x, x)), 0.0)
 
 
+def test_encoded_metric_scores_features_as_the_metric_scores_frames():
+  net, params = nets.init_network(
+      lambda r: nets.SiameseMetric(block=8, channels=(8, 16), rngs=r), 0)
+  metric = lm_lib.LocalMetric(net)
+  x = random_images(6, seed=2)
+  z = np.asarray(metric.encode(params, x)[0])
+  np.testing.assert_allclose(
+      np.asarray(lm_lib.EncodedMetric(metric).scores(params, z, z[::-1])),
+      np.asarray(metric.scores(params, x, x[::-1])), rtol=1e-5, atol=1e-5)
+
+
 def test_stacked_metric_combine_matches_pairwise_calls():
   net, params = nets.init_network(
       lambda r: nets.StackedConvMetric(block=8, channels=(8, 16), rngs=r), 0)
@@ -133,8 +144,16 @@ def test_image_smoke_run_learns(tmp_path):
   config.plan2vec.steps = 1000
   config.eval.episodes = 100
   config.eval.vae_steps = 100
+  # a few closed-loop-v1 episodes from rendered frames (the key, not a score)
+  config.eval.closed_loop_episodes = 4
+  config.eval.closed_loop_steps = 30
+  config.controller.steps = 200
   results = pipeline.train_and_evaluate(config, str(tmp_path), make_dataset,
                                         make_heldout=make_heldout)
+  loop = results["closed_loop"]
+  assert loop["obs"] == "image" and loop["episodes"] == 4
+  assert 0.0 <= loop["success_rate"] <= 1.0
+  assert 0 <= loop["mean_steps"] <= 30
   assert results["local_metric"]["accuracy"] >= 0.9
   assert results["success_rate"] >= 0.9
   assert results["success_rate"] >= results["baselines"]["random"] + 0.5

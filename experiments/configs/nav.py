@@ -111,9 +111,10 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
 
   # closed-loop-v1 (p2v_jax/eval/closed_loop.py): the agent executes its
   # plans in the env, from starts and to goals that are not dataset frames
-  # (state input; 0 episodes: off). Agent and controller settings are the
-  # OGBench agent's, the controller's offsets cut to the 10-frame rollouts.
-  c.eval.closed_loop_episodes = 0 if image else 200
+  # (images: the agent sees rendered frames' conv features; 0 episodes:
+  # off). Agent and controller settings are the OGBench agent's, the
+  # controller's offsets cut to the 10-frame rollouts.
+  c.eval.closed_loop_episodes = 200
   c.eval.closed_loop_steps = 200  # env steps (c_maze episodes: 59 on average)
   c.eval.closed_loop_seed = 4040
   c.controller = ml_collections.ConfigDict()

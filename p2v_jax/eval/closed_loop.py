@@ -9,7 +9,14 @@ neither is a dataset frame. An episode succeeds when the true position is
 within `eval.success_radius` of the goal within `eval.closed_loop_steps`
 env steps. The controller is fitted to the dataset's `actions` (the only
 use of actions); its continuous output is executed as the env's discrete
-action nearest to it in direction. State input only for now.
+action nearest to it in direction.
+
+Image input: the env renders every agent's frame (and the goal's frame
+once per episode) with the dataset's renderer, and the agent sees the
+local metric's conv features of those frames, the same features Phi reads
+(`models.phi_inputs`); graph nodes, waypoints and the controller's inputs
+are those features too, and the metric scores them without re-encoding
+(`local_metric.EncodedMetric`). Positions never reach the agent.
 
 Ground truth (the env's positions) scores episodes and nothing else.
 """
@@ -26,6 +33,8 @@ import numpy as np
 from p2v_jax import agent as agent_lib
 from p2v_jax import files
 from p2v_jax import controller as controller_lib
+from p2v_jax import local_metric as lm_lib
+from p2v_jax import models
 from p2v_jax import planning
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
@@ -45,15 +54,18 @@ def nearest_actions(actions: np.ndarray, action_set: np.ndarray
   return np.argmax(cos, axis=1)
 
 
-def train_controller(config, ds: TrajectoryDataset, workdir: str,
-                     writer: MetricWriter | None) -> controller_lib.Controller:
+def train_controller(config, ds: TrajectoryDataset, inputs: np.ndarray,
+                     workdir: str, writer: MetricWriter | None
+                     ) -> controller_lib.Controller:
+  """The inverse-dynamics controller on what the agent observes: `inputs`
+  [N, F] (the states, or the images' conv features), with ds.actions."""
   if ds.actions is None:
     raise DataError("closed-loop evaluation needs the dataset's 'actions' "
                     "(datasets written before they were recorded lack "
                     "them: generate it again)")
   c = config.controller
   return controller_lib.train(
-      ds.obs, ds.actions, ds.traj_id, hidden=tuple(c.hidden),
+      inputs, ds.actions, ds.traj_id, hidden=tuple(c.hidden),
       max_offset=c.max_offset, steps=c.steps, batch_size=c.batch_size,
       learning_rate=c.learning_rate, seed=config.seed + 11,
       workdir=workdir, writer=writer, quiet=config.quiet)
@@ -61,8 +73,13 @@ def train_controller(config, ds: TrajectoryDataset, workdir: str,
 
 def build_agent(config, metric, lm_params, net, params, inputs, graph,
                 control: controller_lib.Controller) -> agent_lib.Agent:
+  """The closed-loop agent over the graph's nodes; for images its
+  observations are conv features (`inputs`), scored by the metric as
+  such."""
   node_obs = jnp.asarray(inputs)
   a = config.agent
+  if config.obs == "image":
+    metric = lm_lib.EncodedMetric(metric)
   return agent_lib.Agent(
       metric=metric, lm_params=lm_params, phi_net=net, phi_params=params,
       controller_net=control.net, controller_params=control.params,
@@ -81,7 +98,7 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
   """Lockstep episodes in a batched NavEnv (B = env.num_envs).
 
   Args:
-    env: data_gen.nav_env.NavEnv with B agents.
+    env: data_gen.nav_env.NavEnv (or ImageNavEnv) with B agents.
     starts, goals: float [B, 2] positions (ground truth, placed by the env).
     action_set: float [K, 2] the env's discrete actions.
 
@@ -109,33 +126,42 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
 def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
              inputs: np.ndarray, graph, workdir: str,
              writer: MetricWriter | None = None) -> dict[str, Any]:
-  """results.json's `closed_loop` for a navigation run (state input).
+  """results.json's `closed_loop` for a navigation run (state or image).
 
   Returns:
-    {"protocol", "success_rate", "episodes", "success_ci95",
+    {"protocol", "obs", "success_rate", "episodes", "success_ci95",
      "mean_steps", "max_steps", "seed"}.
   """
   # pylint: disable-next=import-outside-toplevel
   from data_gen import nav_env, navigation
-  if config.obs != "state":
-    raise ValueError("closed-loop evaluation is implemented for state "
-                     "input only (eval.closed_loop_episodes=0 for images)")
   e = config.eval
-  control = train_controller(config, ds, workdir, writer)
+  control = train_controller(config, ds, inputs, workdir, writer)
   agent = build_agent(config, metric, lm_params, net, params, inputs, graph,
                       control)
   layout = ds.meta.get("layout", config.layout)
-  env = nav_env.NavEnv(layout, e.closed_loop_episodes,
-                       seed=e.closed_loop_seed,
-                       success_radius=e.success_radius)
   n = e.closed_loop_episodes
+  if config.obs == "image":
+    env = nav_env.ImageNavEnv(
+        layout, n, seed=e.closed_loop_seed,
+        featurize=lambda frames: models.phi_inputs(config, metric,
+                                                   lm_params, frames),
+        image_size=int(ds.obs.shape[1]), success_radius=e.success_radius)
+    pos_env = env.env
+  else:
+    env = pos_env = nav_env.NavEnv(layout, n, seed=e.closed_loop_seed,
+                                   success_radius=e.success_radius)
   rng = np.random.default_rng(e.closed_loop_seed)
-  starts = env.sample_free(n, rng)
-  goals = env.sample_free(n, rng)
-  out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
-                     navigation.ACTION_SET)
+  starts = pos_env.sample_free(n, rng)
+  goals = pos_env.sample_free(n, rng)
+  try:
+    out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
+                       navigation.ACTION_SET)
+  finally:
+    if config.obs == "image":
+      env.close()
   total = int(out["success"].sum())
-  return dict(protocol=PROTOCOL, success_rate=total / n, episodes=n,
+  return dict(protocol=PROTOCOL, obs=config.obs, success_rate=total / n,
+              episodes=n,
               success_ci95=list(planning.wilson_interval(total, n)),
               mean_steps=float(out["steps"].mean()),
               max_steps=int(e.closed_loop_steps),

@@ -377,6 +377,24 @@ def plot_vae_samples(path, frames, recons, samples):
   canvas.save(fig, path)
 
 
+def plot_vae_convergence(path, rows, plateau_steps=None):
+  """VAE baseline: held-out loss per pixel against training steps (log x),
+  the plateau marked; rows as vae_convergence.sweep_steps returns them."""
+  steps = [r["steps"] for r in rows]
+  fig = canvas.new_figure(figsize=(4.5, 3.2))
+  ax = fig.subplots()
+  ax.plot(steps, [r["heldout_loss"] for r in rows], "o-", label="held-out")
+  ax.set_xscale("log")
+  ax.set_xticks(steps, [str(s) for s in steps])
+  if plateau_steps is not None:
+    ax.axvline(plateau_steps, color="gray", ls="--",
+               label=f"plateau: {plateau_steps} steps")
+  ax.set_xlabel("VAE training steps")
+  ax.set_ylabel("negative ELBO per pixel")
+  ax.legend(fontsize=8)
+  canvas.save(fig, path)
+
+
 def plot_neighbor_histogram(path, same_counts, other_counts, threshold=None):
   """Paper Fig. 8: neighbours per node, from the node's own trajectory and
   from other trajectories (int [N] each)."""
