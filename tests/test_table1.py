@@ -51,6 +51,21 @@ def test_margins_ignore_ground_truth_and_full_search():
   assert "+0.650" in text
 
 
+def test_feasible_and_closed_loop_columns_are_plan2vec_not_rivals():
+  runs = [dict(r, feasible_success_rate=0.5 + 0.1 * r["seed"],
+               closed_loop={"success_rate": 0.98, "episodes": 200})
+          for r in RUNS]
+  rows = table1.rows(table1.cell_values(runs))
+  by = {r["method"]: r for r in rows}
+  assert [r["method"] for r in rows][:3] == [
+      "plan2vec", "plan2vec_feasible", "plan2vec_closed_loop"]
+  assert by["plan2vec_feasible"]["mean"] == pytest.approx(0.55)
+  assert by["plan2vec_closed_loop"]["mean"] == pytest.approx(0.98)
+  (m,) = table1.margins(rows)
+  assert m["best_baseline"] == "vae"  # Plan2Vec's own columns never rivals
+  assert "plan2vec_closed_loop" in table1.markdown(rows, [m])
+
+
 def test_margins_with_dqn_and_without():
   cells = table1.cell_values(RUNS)
   cells[("c_maze", "image", "dqn")] = {0: 0.8, 1: 0.6}

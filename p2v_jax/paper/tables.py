@@ -36,8 +36,12 @@ PAPER = {(d, obs, m): v / 100.0 for (obs, m), vals in _PAPER_PERCENT.items()
 USES_GROUND_TRUTH = ("oracle",)
 # baselines that also act in the simulator (more than the passive data)
 ACTS_IN_SIMULATOR = ("dqn",)
-METHOD_ORDER = ("plan2vec", "sptm_1step", "sptm_full", "vae", "random",
-                "dqn", "oracle")
+# Plan2Vec's own success measured stricter: walks whose every hop is
+# feasible by ground truth, and closed-loop-v1 (the agent in the simulator)
+PLAN2VEC_CHECKED = {"plan2vec_feasible": "feasible_success_rate",
+                    "plan2vec_closed_loop": "closed_loop"}
+METHOD_ORDER = ("plan2vec", *PLAN2VEC_CHECKED, "sptm_1step", "sptm_full",
+                "vae", "random", "dqn", "oracle")
 
 
 def cell_values(results: Iterable[dict[str, Any]]
@@ -47,6 +51,12 @@ def cell_values(results: Iterable[dict[str, Any]]
   for r in results:
     key = (r["domain"], r["obs"])
     cells.setdefault((*key, "plan2vec"), {})[r["seed"]] = r["success_rate"]
+    for name, field in PLAN2VEC_CHECKED.items():
+      value = r.get(field)
+      if isinstance(value, dict):  # closed_loop: {"success_rate", ...}
+        value = value.get("success_rate")
+      if value is not None:
+        cells.setdefault((*key, name), {})[r["seed"]] = value
     for name, value in r.get("baselines", {}).items():
       if name == "dijkstra":  # older runs: the same number as sptm_full
         name = "sptm_full"
@@ -88,7 +98,8 @@ def margins(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if "plan2vec" not in m:
       continue
     rivals = {k: v for k, v in m.items()
-              if k not in ("plan2vec", "sptm_full", *USES_GROUND_TRUTH)}
+              if k not in ("plan2vec", "sptm_full", *PLAN2VEC_CHECKED,
+                           *USES_GROUND_TRUTH)}
     passive = {k: v for k, v in rivals.items()
                if k not in ACTS_IN_SIMULATOR}
     best = max(rivals, key=rivals.get) if rivals else None
@@ -133,8 +144,11 @@ def markdown(table: list[dict[str, Any]],
   lines += ["", "Seeds per cell: " + ", ".join(sorted(
       {str(r["seeds"]) for r in table})) + ". `oracle` is greedy on the true "
       "distance (ground truth; context only). `sptm_full` is Dijkstra on the "
-      "learned graph. Paper numbers come from a protocol that leaked ground "
-      "truth.", "", ("| domain | obs | margin over best baseline (no GT) | "
+      "learned graph. `plan2vec_feasible` counts only Plan2Vec's walks whose "
+      "every hop is feasible by ground truth; `plan2vec_closed_loop` is "
+      "closed-loop-v1 (the agent executing its plans in the simulator, "
+      "unseen starts and goals). Paper numbers come from a protocol that "
+      "leaked ground truth.", "", ("| domain | obs | margin over best baseline (no GT) | "
       "best baseline | margin over passive-data baselines | best of those "
       "| paper order plan2vec > vae > sptm_1step > random "
       "| found order |"), "|---|---|---|---|---|---|---|---|"]
