@@ -1,0 +1,730 @@
+r"""OGBench PointMaze as 64x64 RGB pixels: one renderer for data and eval.
+
+OGBench's maze env with ob_type='pixels' recolours the floor texture
+'grid' so that position is visible (red grows with the texture row, green
+with the column, blue 128), greys the walls, drops the target, the torso
+light and the global light's ambient, and renders through one
+mujoco.Renderer from a custom top-down MjvCamera (lookat the maze centre,
+distance 5 * (cols - 2), elevation -90). `PixelRenderer` takes that model and
+camera from an OGBench env built once (so they are OGBench's own, not a
+copy of its code), and renders frames for agent positions on a private
+MjData with one reused mujoco.Renderer, reflections off.
+
+THE CONTRACT: `PixelRenderer` (or `render_positions`, which wraps it) is
+the only way to make PointMaze pixel frames in this project. Dataset
+frames (`write_pixel_dataset`) and evaluation frames (the agent's
+observation and goal images during closed-loop episodes) must both come
+from it, so a policy never sees two renderings of one state.
+
+Why shadows stay on. Switching them off does NOT just drop the ball's
+shadow: with shadows on, mjr_render draws each shadow-casting light (here
+the global light) in an additive pass of its own, so the floor gets
+headlight + global light summed past OpenGL's per-pass clamp; in one pass
+the lit colour saturates at the texture colour and the floor comes out
+about 1.57x darker (`compare_with_ogbench` measures it). So we keep
+OGBench's passes and shrink only what makes them slow on a CPU: the
+shadow map, SHADOW_SIZE^2 texels instead of OGBench's 4096^2. What differs
+then is a pixel or two of the ball's shadow (the light shines straight
+down; the perspective camera sees a sliver of floor under the ball's
+near side).
+
+Also here: `write_pixel_dataset` (an OGBench state dataset -> every
+stride-th frame of each episode as pixels), `compare_with_ogbench` (ours
+against OGBench's own env.render()), `ball_footprint` (pixels one
+full-speed step changes) and their CLI:
+
+  python -m data_gen.ogbench_pixels --dataset=pointmaze-medium-navigate-v0 \
+      --stride=10 --out=F.npz [--src=~/.ogbench/data/<dataset>.npz]
+  python -m data_gen.ogbench_pixels --compare_out=DIR
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import os
+import sys
+import tempfile
+import time
+from typing import Self
+
+from absl import app
+from absl import flags
+import numpy as np
+
+from data_gen import render  # sets MUJOCO_GL; before mujoco, see render
+import mujoco  # pylint: disable=g-bad-import-order,wrong-import-order
+
+from data_gen import ogbench_maze
+from p2v_jax import files
+from p2v_jax.data import ogbench_files
+
+IMAGE_SIZE = 64  # OGBench's pixel observations
+# Shadow map side (OGBench's model: 4096, most of its render time here).
+SHADOW_SIZE = 512
+# A pixel has changed when one channel moved by more than this (of 255).
+CHANGE_THRESHOLD = 8
+PROGRESS_SECONDS = 10.0
+_WRITER_CHUNK = 128  # frames per render call in write_pixel_dataset
+# Where the ball goes for a frame without it: far outside the view.
+_OFF_VIEW_XY = (1.0e3, 1.0e3)
+COMPARE_DATASETS = ("pointmaze-medium-navigate-v0",
+                    "pointmaze-large-navigate-v0")
+
+
+def maze_of(name: str) -> str:
+  """'pointmaze-large-navigate-v0' or 'large' -> 'large'; ValueError else."""
+  if name in ogbench_maze.MAZES:
+    return name
+  maze, _ = ogbench_maze.parse_name(name)
+  return maze
+
+
+def make_pixel_env(name: str, image_size: int = IMAGE_SIZE):
+  """OGBench's PointMaze env with ob_type='pixels' (unwrapped: no time
+  limit), for a dataset or maze name. Builds its own GL context."""
+  maze = maze_of(name)
+  import gymnasium  # pylint: disable=import-outside-toplevel
+  import ogbench  # pylint: disable=import-outside-toplevel,unused-import  # noqa: F401  registers the envs
+  env = gymnasium.make(f"pointmaze-{maze}-v0", ob_type="pixels",
+                       width=image_size, height=image_size)
+  return env.unwrapped
+
+
+def make_state_env(name: str):
+  """OGBench's PointMaze env with state observations (unwrapped). Its
+  physics is the pixel env's: the two models differ in visuals only."""
+  maze = maze_of(name)
+  import gymnasium  # pylint: disable=import-outside-toplevel
+  import ogbench  # pylint: disable=import-outside-toplevel,unused-import  # noqa: F401
+  return gymnasium.make(f"pointmaze-{maze}-v0").unwrapped
+
+
+def _close_env(env) -> None:
+  """Closes an OGBench maze env and the renderer it opened for pixels
+  (env.close() leaves that one to the garbage collector)."""
+  if getattr(env, "custom_renderer", None) is not None:
+    env.custom_renderer.close()
+    env.custom_renderer = None
+  env.close()
+
+
+def _check_xy(xy: np.ndarray) -> np.ndarray:
+  xy = np.asarray(xy, dtype=np.float64)
+  if xy.ndim != 2 or xy.shape[1] != 2:
+    raise ValueError(f"xy must be [B, 2] agent positions, got shape "
+                     f"{xy.shape}")
+  if not np.all(np.isfinite(xy)):
+    raise ValueError("xy holds NaN or inf")
+  return xy
+
+
+class PixelRenderer:
+  """OGBench PointMaze pixel frames for agent positions.
+
+  Use as a context manager (or call close) to free the GL context.
+
+  Attributes:
+    maze: 'medium', 'large', 'giant' or 'teleport'.
+    image_size: side S of the square frames, in pixels.
+    maze_map: int [rows, cols] OGBench's maze map (1 = wall).
+    ball_height: z of the ball's centre in the world.
+  """
+
+  def __init__(self, name: str, image_size: int = IMAGE_SIZE,
+               shadow_size: int = SHADOW_SIZE, shadows: bool = True):
+    """Builds OGBench's pixel env once, keeps its model and camera.
+
+    Args:
+      name: an OGBench PointMaze dataset name
+        ('pointmaze-medium-navigate-v0') or a maze ('medium').
+      image_size: frame side S in pixels (OGBench's is 64).
+      shadow_size: shadow map side in texels (OGBench's model: 4096).
+      shadows: False renders one pass without shadows: faster, but the
+        floor is darker than OGBench's (module docstring); for
+        comparison only.
+
+    Raises:
+      ValueError: not a PointMaze name, or image_size / shadow_size < 1.
+      render.RenderError: no offscreen GL context.
+    """
+    if image_size < 1 or shadow_size < 1:
+      raise ValueError(f"image_size and shadow_size must be >= 1, got "
+                       f"{image_size} and {shadow_size}")
+    self.maze = maze_of(name)
+    self.image_size = int(image_size)
+    self.shadows = bool(shadows)
+    env = make_pixel_env(self.maze, self.image_size)
+    try:
+      # A private copy: the env's model (with the recoloured floor already
+      # in its texture data) may be changed by whoever holds the env.
+      self._model = copy.deepcopy(env.model)
+      self._camera = mujoco.MjvCamera()
+      for field in ("type", "lookat", "distance", "azimuth", "elevation",
+                    "orthographic", "trackbodyid", "fixedcamid"):
+        setattr(self._camera, field, copy.copy(getattr(env.custom_camera,
+                                                       field)))
+      self.maze_map = np.array(env.maze_map)
+    finally:
+      _close_env(env)
+    visual = self._model.vis.global_
+    visual.offwidth = max(visual.offwidth, self.image_size)
+    visual.offheight = max(visual.offheight, self.image_size)
+    self._model.vis.quality.shadowsize = int(shadow_size)  # read once, here
+    self._data = mujoco.MjData(self._model)
+    self._renderer = render.open_renderer(
+        self._model, self.image_size, self.image_size, keep_skybox=True)
+    self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(
+        self.shadows)
+    ball = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM,
+                             "pointbody")
+    self._place(np.zeros(2))
+    self.ball_height = float(self._data.geom_xpos[ball, 2])
+    self._renderer.update_scene(self._data, self._camera)
+    scene = self._renderer.scene
+    # The camera does not move; its pose for projecting points is fixed.
+    self._gl_camera = mujoco.mjv_averageCamera(scene.camera[0],
+                                               scene.camera[1])
+
+  def render(self, xy: np.ndarray) -> np.ndarray:
+    """One frame per agent position.
+
+    Args:
+      xy: float [B, 2] agent positions (= PointMaze qpos; B may be 0).
+
+    Returns:
+      uint8 [B, S, S, 3] RGB frames; row 0 is the top of the image
+      (+y in the world points up, +x right).
+    """
+    xy = _check_xy(xy)
+    frames = np.empty((len(xy), self.image_size, self.image_size, 3),
+                      np.uint8)
+    for k, position in enumerate(xy):
+      self._place(position)
+      self._renderer.update_scene(self._data, self._camera)
+      self._renderer.render(out=frames[k])
+    return frames
+
+  def pixel_of(self, xyz: np.ndarray) -> np.ndarray:
+    """Where world points appear in a frame.
+
+    Args:
+      xyz: float [N, 3] world points (the ball's centre: x, y,
+        ball_height).
+
+    Returns:
+      float [N, 2] (row, column) in pixel units; pixel (i, j)'s centre is
+      at (i, j).
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    cam = self._gl_camera
+    forward = np.asarray(cam.forward, np.float64)
+    up = np.asarray(cam.up, np.float64)
+    right = np.cross(forward, up)
+    rel = xyz - np.asarray(cam.pos, np.float64)
+    depth = rel @ forward
+    near = cam.frustum_near
+    x_near = (rel @ right) * near / depth
+    y_near = (rel @ up) * near / depth
+    top, bottom = cam.frustum_top, cam.frustum_bottom
+    # MuJoCo widens the frustum to the viewport's aspect (square here).
+    half_width = 0.5 * (top - bottom)
+    left = cam.frustum_center - half_width
+    size = self.image_size
+    column = (x_near - left) / (2 * half_width) * size - 0.5
+    row = (top - y_near) / (top - bottom) * size - 0.5
+    return np.stack([row, column], axis=-1)
+
+  def ball_pixel(self, xy: np.ndarray) -> np.ndarray:
+    """float [B, 2] (row, column) of the ball's centre for positions
+    xy [B, 2]."""
+    xy = _check_xy(xy)
+    z = np.full((len(xy), 1), self.ball_height)
+    return self.pixel_of(np.concatenate([xy, z], axis=1))
+
+  def _place(self, position: np.ndarray) -> None:
+    self._data.qpos[:] = position
+    # mj_kinematics places bodies and geoms; mj_camlight moves cameras and
+    # lights. Without the latter the frame is stale.
+    mujoco.mj_kinematics(self._model, self._data)
+    mujoco.mj_camlight(self._model, self._data)
+
+  def close(self) -> None:
+    """Frees the GL context; render may not be called afterwards."""
+    self._renderer.close()
+
+  def __enter__(self) -> Self:
+    return self
+
+  def __exit__(self, *exc_info) -> None:
+    self.close()
+
+
+def render_positions(dataset_or_maze_name: str, xy: np.ndarray,
+                     image_size: int = IMAGE_SIZE) -> np.ndarray:
+  """uint8 [B, S, S, 3] frames of agent positions xy float [B, 2], by a
+  `PixelRenderer` opened and closed for this call (keep one open to
+  render many batches: opening costs seconds)."""
+  with PixelRenderer(dataset_or_maze_name, image_size) as renderer:
+    return renderer.render(xy)
+
+
+def changed_pixels(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+  """bool [..., S, S]: pixels of uint8 frames a, b [..., S, S, 3] whose
+  largest channel difference exceeds CHANGE_THRESHOLD."""
+  diff = np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=-1)
+  return diff > CHANGE_THRESHOLD
+
+
+def _infer_dataset(src_path: str) -> str:
+  base = os.path.basename(src_path)
+  base = base.removesuffix(".npz").removesuffix("-val")
+  try:
+    maze_of(base)
+  except ValueError:
+    raise ValueError(
+        f"{src_path}: cannot tell the maze from the file name; name the "
+        f"dataset (dataset='pointmaze-medium-navigate-v0')") from None
+  return base
+
+
+def _progress_line(label: str, done: int, total: int,
+                   seconds: float) -> str:
+  rate = done / max(seconds, 1e-9)
+  eta = (total - done) / rate if rate > 0 else float("inf")
+  return (f"[{label}] {done}/{total} frames, {rate:.0f} frames/s, "
+          f"eta {eta:.0f} s")
+
+
+def write_pixel_dataset(src_path: str, out_path: str, stride: int,
+                        dataset: str | None = None,
+                        image_size: int = IMAGE_SIZE,
+                        compress: bool = False,
+                        progress: bool = True) -> dict:
+  """An OGBench PointMaze state dataset's every stride-th frame as pixels.
+
+  Keeps frames 0, stride, 2 * stride, ... of each episode (episodes end
+  where terminals is True), renders them with `PixelRenderer`, and writes
+  out_path atomically with
+    observations uint8 [M, S, S, 3]  frames of the kept positions
+    actions      float32 [M, 2]      the kept frames' actions
+    terminals    bool [M]            True on each episode's last kept frame
+    qpos         float32 [M, 2]      the kept positions
+    frame_index  int64 [M]           rows of the source file
+    stride       int64 []
+  Everything is checked before anything is rendered; a failure writes
+  nothing.
+
+  Args:
+    src_path: OGBench .npz (observations [T, 2], actions [T, 2],
+      terminals [T], optional qpos [T, 2]; positions are qpos if present,
+      else observations).
+    out_path: the .npz to write.
+    stride: keep every stride-th frame, >= 1.
+    dataset: dataset or maze name; default: from src_path's file name.
+    image_size: frame side S.
+    compress: np.savez_compressed instead of np.savez.
+    progress: progress lines on stderr every ~PROGRESS_SECONDS.
+
+  Returns:
+    {"frames": M, "render_seconds", "total_seconds", "frames_per_s"
+     (rendering only: without loading, opening the renderer, saving)}.
+
+  Raises:
+    ValueError: bad arguments or input; the message names the file.
+  """
+  start = time.perf_counter()
+  src_path = os.path.expanduser(src_path)
+  if stride < 1:
+    raise ValueError(f"stride must be >= 1, got {stride}")
+  if not str(out_path).endswith(".npz"):
+    raise ValueError(f"{out_path}: the output file must end in .npz")
+  name = dataset if dataset is not None else _infer_dataset(src_path)
+  maze_of(name)
+  data = ogbench_files.load(src_path)  # DataError (a ValueError) names it
+  position_key = "qpos" if data.qpos is not None else "observations"
+  positions = data.qpos if data.qpos is not None else data.observations
+  for key, array in ((position_key, positions), ("actions", data.actions)):
+    if array.ndim != 2 or array.shape[1] != 2:
+      raise ValueError(f"{src_path}: {key} must be [T, 2] for PointMaze, "
+                       f"got shape {array.shape}")
+  rows = ogbench_files.node_frames(data, stride)
+  episode = data.episode[rows]
+  terminals = np.append(episode[1:] != episode[:-1], True)
+  xy = positions[rows].astype(np.float32)
+  frames = np.empty((len(rows), image_size, image_size, 3), np.uint8)
+  with PixelRenderer(name, image_size) as renderer:
+    render_start = last_report = time.perf_counter()
+    for begin in range(0, len(rows), _WRITER_CHUNK):
+      end = min(begin + _WRITER_CHUNK, len(rows))
+      frames[begin:end] = renderer.render(xy[begin:end])
+      now = time.perf_counter()
+      if progress and now - last_report >= PROGRESS_SECONDS:
+        last_report = now
+        print(_progress_line(os.path.basename(out_path), end, len(rows),
+                             now - render_start),
+              file=sys.stderr, flush=True)
+  render_seconds = time.perf_counter() - render_start
+  arrays = dict(observations=frames,
+                actions=data.actions[rows].astype(np.float32),
+                terminals=terminals, qpos=xy,
+                frame_index=rows.astype(np.int64),
+                stride=np.asarray(stride, dtype=np.int64))
+  if compress:
+    with files.atomic_write(out_path, "wb") as f:
+      np.savez_compressed(f, **arrays)
+  else:
+    files.savez(out_path, **arrays)
+  return dict(frames=len(rows), render_seconds=render_seconds,
+              total_seconds=time.perf_counter() - start,
+              frames_per_s=len(rows) / max(render_seconds, 1e-9))
+
+
+def sample_states(name: str, n: int, seed: int = 0) -> tuple[np.ndarray,
+                                                             str]:
+  """n agent positions float [n, 2] and where they came from: random
+  frames' qpos of the dataset file at OGBench's default path when `name`
+  is a dataset and the file is there, else free cells' centres plus
+  uniform noise of +-1/4 cell (OGBench's start noise)."""
+  rng = np.random.default_rng(seed)
+  path = None
+  if name not in ogbench_maze.MAZES:
+    path = ogbench_files.default_path(name)
+  if path is not None and os.path.exists(path):
+    with np.load(path, allow_pickle=False) as f:
+      key = "qpos" if "qpos" in f.files else "observations"
+      positions = f[key][:, :2]
+    rows = rng.choice(len(positions), size=n, replace=False)
+    return (positions[rows].astype(np.float64),
+            f"{key} of {n} random frames of {path}")
+  env = make_state_env(name)
+  free, _ = ogbench_maze.cells(env.maze_map)
+  unit = env._maze_unit  # pylint: disable=protected-access
+  cells = np.asarray([env.ij_to_xy(free[i])
+                      for i in rng.integers(len(free), size=n)])
+  env.close()
+  return (cells + rng.uniform(-unit / 4, unit / 4, size=(n, 2)),
+          "free cells' centres + U(-1/4, 1/4) cell")
+
+
+def _ogbench_frames(env, xy: np.ndarray) -> tuple[np.ndarray, float]:
+  """OGBench's own frames (env.render() after set_state, shadows on) and
+  the seconds they took."""
+  frames = []
+  start = time.perf_counter()
+  for position in xy:
+    env.set_state(np.asarray(position, np.float64), np.zeros(2))
+    frames.append(env.render().copy())
+  return np.stack(frames), time.perf_counter() - start
+
+
+def _differences(ours: np.ndarray, theirs: np.ndarray, ball: np.ndarray,
+                 near_ball_px: float = 4.0) -> dict:
+  """Statistics of ours vs theirs uint8 [n, S, S, 3]; ball float [n, 2]
+  the ball centre's (row, column) in each frame."""
+  diff = np.abs(ours.astype(np.int16) - theirs.astype(np.int16))
+  changed = diff.max(axis=-1) > CHANGE_THRESHOLD
+  size = ours.shape[1]
+  rows, columns = np.mgrid[:size, :size]
+  distance = np.hypot(rows[None] - ball[:, 0, None, None],
+                      columns[None] - ball[:, 1, None, None])
+  far = distance > near_ball_px
+  frame, row, column = np.nonzero(changed)
+  out = dict(
+      mean_abs_diff=float(diff.mean()),
+      max_abs_diff=int(diff.max()),
+      frac_pixels_changed=float(changed.mean()),
+      frames_with_changed_pixels=int(changed.any(axis=(1, 2)).sum()),
+      changed_pixels_per_frame_max=int(changed.sum(axis=(1, 2)).max()),
+      near_ball_px=near_ball_px,
+      max_abs_diff_away_from_ball=int(diff.max(axis=-1)[far].max()),
+      mean_abs_diff_away_from_ball=float(diff[far].mean()))
+  if len(frame):
+    centre = (size - 1) / 2
+    offset = np.stack([row - ball[frame, 0], column - ball[frame, 1]], 1)
+    to_centre = centre - ball[frame]
+    brightness = (ours[frame, row, column].astype(np.int32).sum(-1)
+                  - theirs[frame, row, column].astype(np.int32).sum(-1))
+    out.update(
+        changed_pixel_max_distance_to_ball=float(
+            distance[frame, row, column].max()),
+        changed_pixels_on_image_centre_side_of_ball=float(
+            ((offset * to_centre).sum(1) > 0).mean()),
+        changed_pixels_darker_in_ogbench=float((brightness > 0).mean()))
+  return out
+
+
+def _brightness_ratio(theirs: np.ndarray, ours: np.ndarray) -> float:
+  """Median theirs / ours over channels neither saturates nor leaves
+  dark (the floor, mostly)."""
+  a, b = theirs.astype(np.float64), ours.astype(np.float64)
+  usable = (a < 250) & (b < 250) & (b > 20)
+  return float(np.median(a[usable] / b[usable]))
+
+
+def _describe(stats: dict, shadows_off: dict) -> str:
+  """One paragraph: where ours and OGBench's frames differ."""
+  if not stats["frames_with_changed_pixels"]:
+    where = f"No pixel differs by more than {CHANGE_THRESHOLD}"
+  else:
+    where = (
+        f"{stats['frames_with_changed_pixels']} of {stats['n']} frames have "
+        f"pixels that differ by > {CHANGE_THRESHOLD} (at most "
+        f"{stats['changed_pixels_per_frame_max']} a frame), all within "
+        f"{stats['changed_pixel_max_distance_to_ball']:.1f} px of the "
+        f"ball's centre, "
+        f"{stats['changed_pixels_on_image_centre_side_of_ball']:.0%} on "
+        f"the side facing the image centre, "
+        f"{stats['changed_pixels_darker_in_ogbench']:.0%} darker in "
+        f"OGBench's: pixels on the ball's outline, part ball, part the "
+        f"floor in its shadow (the light shines straight down; the "
+        f"perspective camera sees a sliver of floor under the ball's near "
+        f"side), shadowed from a {stats['shadow_size']}^2 shadow map here "
+        f"and a 4096^2 one in OGBench")
+  return (
+      f"{where}. Farther than {stats['near_ball_px']:g} px from the ball "
+      f"no channel differs by more than "
+      f"{stats['max_abs_diff_away_from_ball']}. With shadows switched off "
+      f"(one pass), the floor would be "
+      f"{shadows_off['ogbench_brightness_ratio']:.2f}x darker than "
+      f"OGBench's: mean |diff| {shadows_off['mean_abs_diff']:.1f}, "
+      f"{shadows_off['frac_pixels_changed']:.0%} of pixels changed")
+
+
+def compare_with_ogbench(name: str, n: int = 64, seed: int = 0,
+                         figure_path: str | None = None) -> dict:
+  """Our frames against OGBench's own for n random states.
+
+  Args:
+    name: dataset or maze name (dataset states where its file exists).
+    n: states.
+    seed: seed of the states.
+    figure_path: if given, a PNG of the frames that differ most is
+      written there (`write_comparison_figure`).
+
+  Returns:
+    dict: mean_abs_diff (per pixel-channel, 0-255), frac_pixels_changed
+    (max-channel difference > CHANGE_THRESHOLD), ours_frames_per_s,
+    ogbench_frames_per_s, description, the same statistics for one
+    pass with shadows off (shadows_off), and more.
+  """
+  xy, source = sample_states(name, n, seed)
+  env = make_pixel_env(name)
+  try:
+    env.render()  # warm up before timing
+    theirs, ogbench_seconds = _ogbench_frames(env, xy)
+  finally:
+    _close_env(env)
+  with PixelRenderer(name) as renderer:
+    renderer.render(xy[:1])
+    start = time.perf_counter()
+    ours = renderer.render(xy)
+    ours_seconds = time.perf_counter() - start
+    ball = renderer.ball_pixel(xy)
+  with PixelRenderer(name, shadows=False) as shadowless:
+    shadowless.render(xy[:1])
+    start = time.perf_counter()
+    no_shadows = shadowless.render(xy)
+    no_shadows_seconds = time.perf_counter() - start
+  stats = dict(n=n, shadow_size=SHADOW_SIZE,
+               **_differences(ours, theirs, ball))
+  off = _differences(no_shadows, theirs, ball)
+  off.update(frames_per_s=n / no_shadows_seconds,
+             ogbench_brightness_ratio=_brightness_ratio(theirs, no_shadows))
+  result = dict(
+      dataset=name, seed=seed, states=source,
+      change_threshold=CHANGE_THRESHOLD, **stats,
+      ours_frames_per_s=n / ours_seconds,
+      ogbench_frames_per_s=n / ogbench_seconds,
+      ogbench_brightness_ratio=_brightness_ratio(theirs, ours),
+      description=_describe(stats, off),
+      shadows_off=off)
+  if figure_path is not None:
+    worst = np.argsort(-changed_pixels(ours, theirs).sum(axis=(1, 2)),
+                       kind="stable")[:4]
+    write_comparison_figure(
+        figure_path, ours[worst], theirs[worst],
+        title=f"{name}: ours | OGBench env.render() | |difference| x4")
+  return result
+
+
+def write_comparison_figure(path: str, ours: np.ndarray,
+                            theirs: np.ndarray, title: str = "") -> None:
+  """A PNG with one row per frame: ours | theirs | |difference| x 4.
+
+  Args:
+    path: the .png to write (atomically).
+    ours, theirs: uint8 [R, S, S, 3] frames.
+    title: figure title.
+  """
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  rows = len(ours)
+  fig, axes = plt.subplots(rows, 3, figsize=(6, 2 * rows + 0.4),
+                           squeeze=False)
+  diff = np.abs(ours.astype(np.int16) - theirs.astype(np.int16))
+  amplified = np.minimum(diff * 4, 255).astype(np.uint8)
+  changed = changed_pixels(ours, theirs).sum(axis=(1, 2))
+  for r in range(rows):
+    for c, (image, label) in enumerate(
+        ((ours[r], "ours"), (theirs[r], "OGBench"),
+         (amplified[r], f"|diff| x4 ({changed[r]} px > {CHANGE_THRESHOLD})"))):
+      axes[r, c].imshow(image, interpolation="nearest")
+      axes[r, c].set_title(label, fontsize=7)
+      axes[r, c].set_xticks([])
+      axes[r, c].set_yticks([])
+  fig.suptitle(title, fontsize=8)
+  fig.tight_layout()
+  buffer = io.BytesIO()
+  fig.savefig(buffer, format="png", dpi=120)
+  plt.close(fig)
+  with files.atomic_write(path, "wb") as f:
+    f.write(buffer.getvalue())
+
+
+def ball_footprint(name: str, n: int = 200, seed: int = 0) -> dict:
+  """Pixels that one full-speed env step changes, in our frames.
+
+  n random states (`sample_states`), each stepped once by OGBench's env
+  physics (set_state with zero velocity, env.step) with a random
+  full-speed action (uniform direction, unit norm, inside [-1, 1]^2);
+  the frames before and after are ours.
+
+  Returns:
+    dict: changed_pixels_median, changed_pixels_mean (max-channel
+    difference > CHANGE_THRESHOLD), ball_pixels_median (pixels the ball
+    itself covers: frame with vs without it), step_length_median (world
+    units) and step_pixels_median (ball centre's move in pixels), and
+    the range of changed pixels.
+  """
+  xy, source = sample_states(name, n, seed)
+  rng = np.random.default_rng(seed + 1)
+  angle = rng.uniform(0, 2 * np.pi, size=n)
+  actions = np.clip(np.stack([np.cos(angle), np.sin(angle)], axis=1), -1, 1)
+  env = make_state_env(name)
+  after = np.empty_like(xy)
+  for k, (position, action) in enumerate(zip(xy, actions)):
+    env.set_state(position, np.zeros(2))
+    env.step(action)
+    after[k] = env.get_xy()
+  env.close()
+  with PixelRenderer(name) as renderer:
+    before_frames = renderer.render(xy)
+    after_frames = renderer.render(after)
+    empty = renderer.render(np.asarray([_OFF_VIEW_XY]))
+    step_pixels = np.linalg.norm(renderer.ball_pixel(after)
+                                 - renderer.ball_pixel(xy), axis=1)
+  changed = changed_pixels(before_frames, after_frames).sum(axis=(1, 2))
+  ball = changed_pixels(before_frames, empty).sum(axis=(1, 2))
+  return dict(
+      dataset=name, n=n, seed=seed, states=source,
+      change_threshold=CHANGE_THRESHOLD,
+      changed_pixels_median=float(np.median(changed)),
+      changed_pixels_mean=float(changed.mean()),
+      changed_pixels_min=int(changed.min()),
+      changed_pixels_max=int(changed.max()),
+      ball_pixels_median=float(np.median(ball)),
+      step_length_median=float(np.median(np.linalg.norm(after - xy,
+                                                        axis=1))),
+      step_pixels_median=float(np.median(step_pixels)))
+
+
+def _first_episodes_file(src_path: str, episodes: int, out_path: str) -> None:
+  """The first `episodes` episodes of an OGBench file, as a file."""
+  with np.load(src_path, allow_pickle=False) as f:
+    arrays = {key: f[key] for key in f.files}
+  ends = np.nonzero(arrays["terminals"])[0]
+  keep = int(ends[min(episodes, len(ends)) - 1]) + 1
+  files.savez(out_path, **{key: value[:keep]
+                           for key, value in arrays.items()})
+
+
+def run_comparison(out_dir: str, datasets: tuple[str, ...] = COMPARE_DATASETS,
+                   n: int = 64, footprint_n: int = 200, seed: int = 0,
+                   timing_episodes: int = 20, timing_stride: int = 10) -> dict:
+  """`compare_with_ogbench` and `ball_footprint` for each dataset, and
+  `write_pixel_dataset` timed on the first dataset's first
+  `timing_episodes` episodes (in a temporary folder). Writes
+  out_dir/compare.json and out_dir/compare_<maze>.png; returns the JSON's
+  content."""
+  import importlib.metadata  # pylint: disable=import-outside-toplevel
+  result = dict(
+      git=files.git_commit(),
+      versions={package: importlib.metadata.version(package)
+                for package in ("mujoco", "ogbench", "gymnasium", "numpy")},
+      machine=dict(mujoco_gl=os.environ.get("MUJOCO_GL"),
+                   cpus=os.cpu_count(),
+                   load_average_at_start=list(os.getloadavg())),
+      mazes={})
+  for name in datasets:
+    maze = maze_of(name)
+    print(f"[compare] {name}", file=sys.stderr, flush=True)
+    compare = compare_with_ogbench(
+        name, n=n, seed=seed,
+        figure_path=os.path.join(out_dir, f"compare_{maze}.png"))
+    print(f"[compare] {name}: footprint", file=sys.stderr, flush=True)
+    footprint = ball_footprint(name, n=footprint_n, seed=seed)
+    result["mazes"][maze] = dict(compare=compare, footprint=footprint)
+  name = datasets[0]
+  src = ogbench_files.default_path(name)
+  if not os.path.exists(src):
+    raise ValueError(f"{src}: no such file (its first episodes time "
+                     f"write_pixel_dataset)")
+  with tempfile.TemporaryDirectory() as tmp:
+    part = os.path.join(tmp, f"{name}.npz")
+    _first_episodes_file(src, timing_episodes, part)
+    print("[compare] timing write_pixel_dataset", file=sys.stderr,
+          flush=True)
+    timing = write_pixel_dataset(part, os.path.join(tmp, "pixels.npz"),
+                                 timing_stride, dataset=name)
+  result["dataset_writer"] = dict(dataset=name, episodes=timing_episodes,
+                                  stride=timing_stride, **timing)
+  result["machine"]["load_average_at_end"] = list(os.getloadavg())
+  files.write_json(os.path.join(out_dir, "compare.json"), result)
+  return result
+
+
+def define_flags() -> None:
+  flags.DEFINE_string("dataset", None, "OGBench PointMaze dataset name.")
+  flags.DEFINE_string("src", None, "Source state dataset (default: "
+                      "~/.ogbench/data/<dataset>.npz).")
+  flags.DEFINE_string("out", None, "Output pixel dataset .npz.")
+  flags.DEFINE_integer("stride", 10, "Keep every stride-th frame of each "
+                       "episode.")
+  flags.DEFINE_integer("image_size", IMAGE_SIZE, "Frame side in pixels.")
+  flags.DEFINE_bool("compress", False, "Write with np.savez_compressed.")
+  flags.DEFINE_string("compare_out", None, "Instead: compare with OGBench's "
+                      "renderer, measure the ball's footprint, time the "
+                      "writer; write DIR/compare.json and "
+                      "DIR/compare_<maze>.png.")
+
+
+def main(argv: list[str]) -> int:
+  del argv
+  f = flags.FLAGS
+  try:
+    if f.compare_out:
+      result = run_comparison(f.compare_out)
+      print(f"{os.path.join(f.compare_out, 'compare.json')}: "
+            f"{sorted(result['mazes'])}")
+      return 0
+    if not f.dataset or not f.out:
+      raise ValueError("--dataset and --out are required (or "
+                       "--compare_out=DIR)")
+    src = f.src or ogbench_files.default_path(f.dataset)
+    summary = write_pixel_dataset(src, f.out, f.stride, dataset=f.dataset,
+                                  image_size=f.image_size,
+                                  compress=f.compress)
+  except (ValueError, OSError, render.RenderError) as e:
+    print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
+    return 1
+  print(f"{f.out}: {summary['frames']} frames "
+        f"({summary['frames_per_s']:.0f} frames/s, "
+        f"{summary['total_seconds']:.0f} s)")
+  return 0
+
+
+if __name__ == "__main__":
+  define_flags()
+  app.run(main)
