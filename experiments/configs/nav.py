@@ -139,6 +139,12 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # stalled this many steps: stop trusting the node and the edges toward
   # the waypoint, replan (agent.EpisodePlans; 0: never)
   c.agent.prune_after = 0
+  # practice episodes before the evaluation (0: none): each drops the edges
+  # it gets stuck on for `practice_prune_after` steps, and the evaluated
+  # agent plans on the graph without the union of them (closed_loop.practice)
+  c.agent.practice_episodes = 0
+  c.agent.practice_prune_after = 20
+  c.agent.practice_seed_offset = 1  # starts / goals: closed_loop_seed + this
 
   if image:
     c.local_metric.batch_size = 128
@@ -155,6 +161,14 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.graph.min_cost = 1.0
     c.plan2vec.steps = 6000
     c.plan2vec.checkpoint_every = 1000
+    # closed loop from frames, chosen on validation episodes (seed 999,
+    # open_room seed 0; RESULTS.md): an image graph's hop is several env
+    # steps (mean degree ~100), so the waypoint is 2 hops out, renewed
+    # every step; 1 / 2 / 3 / 4 / 8 hops scored 0.26 / 0.93 / 0.89 / 0.65 /
+    # 0.29 with the hold, 2 hops without it 0.95 (0.96 without the margin)
+    c.agent.lookahead = 2
+    c.agent.hold_steps = 0
+    c.agent.margin = 0.0
 
   if smoke:
     c.data.n_rollouts = 100

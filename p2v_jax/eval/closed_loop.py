@@ -23,10 +23,12 @@ Ground truth (the env's positions) scores episodes and nothing else.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -123,6 +125,64 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
   return dict(success=success, steps=steps)
 
 
+def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
+             goals: np.ndarray, max_steps: int, action_set: np.ndarray,
+             prune_after: int) -> list[tuple[int, int]]:
+  """Practice episodes that find edges the agent cannot execute.
+
+  Each episode drops, for itself, the edges it is stuck on (its
+  cost-to-go on the graph sets no new low for `prune_after` steps:
+  `agent.EpisodePlans`); the union over episodes is returned, for the
+  evaluation agent's graph. The agent decides alone when an episode is
+  over: when the local metric scores its observation within
+  `agent.reach_score` of the goal observation (the simulator's success
+  signal is not read). B = env.num_envs episodes.
+
+  Returns:
+    [(src, dst)] directed edges, sorted, without repeats.
+  """
+  trial = dataclasses.replace(agent, prune_after=prune_after)
+  obs, goal_obs = env.reset(starts, goals)
+  b = len(obs)
+  driver = agent_lib.EpisodeDriver(trial, goal_obs, np.ones(b, bool))
+  arrived = jax.jit(lambda o, g: trial.metric.scores(trial.lm_params, o, g)
+                    <= trial.reach_score)
+  active = ~np.asarray(arrived(obs, goal_obs))
+  for _ in range(max_steps):
+    if not active.any():
+      break
+    out = driver.step(obs, active)
+    obs = env.step(nearest_actions(out["action"], action_set), active)
+    active &= ~np.asarray(arrived(obs, goal_obs))
+  return sorted({e for edges in driver.plans.removed for e in edges})
+
+
+def with_practice(config, agent: agent_lib.Agent, make_env,
+                  action_set: np.ndarray
+                  ) -> tuple[agent_lib.Agent, dict[str, int]]:
+  """The agent after `config.agent.practice_episodes` practice episodes
+  (`practice`; starts and goals from `eval.closed_loop_seed` +
+  `agent.practice_seed_offset`): its graph without the edges practice
+  found it cannot execute, localising on that graph's largest component.
+  `make_env(n)` builds an n-agent env. Returns (agent, summary)."""
+  a, e = config.agent, config.eval
+  n = a.practice_episodes
+  env, pos_env = make_env(n)
+  try:
+    rng = np.random.default_rng(e.closed_loop_seed + a.practice_seed_offset)
+    starts, goals = pos_env.sample_free(n, rng), pos_env.sample_free(n, rng)
+    edges = practice(env, agent, starts, goals, e.closed_loop_steps,
+                     action_set, a.practice_prune_after)
+  finally:
+    if hasattr(env, "close"):
+      env.close()
+  graph = agent_lib.without_edges(agent.graph, edges)
+  ok = agent_lib.largest_component(graph)
+  return (dataclasses.replace(agent, graph=graph, node_ok=jnp.asarray(ok)),
+          {"practice_episodes": int(n), "pruned_edges": len(edges),
+           "nodes_kept": int(ok.sum())})
+
+
 def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
              inputs: np.ndarray, graph, workdir: str,
              writer: MetricWriter | None = None) -> dict[str, Any]:
@@ -140,16 +200,25 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
                       control)
   layout = ds.meta.get("layout", config.layout)
   n = e.closed_loop_episodes
-  if config.obs == "image":
-    env = nav_env.ImageNavEnv(
-        layout, n, seed=e.closed_loop_seed,
-        featurize=lambda frames: models.phi_inputs(config, metric,
-                                                   lm_params, frames),
-        image_size=int(ds.obs.shape[1]), success_radius=e.success_radius)
-    pos_env = env.env
-  else:
-    env = pos_env = nav_env.NavEnv(layout, n, seed=e.closed_loop_seed,
-                                   success_radius=e.success_radius)
+
+  def make_env(count):
+    """(env the agent acts in, its position env)."""
+    if config.obs == "image":
+      env = nav_env.ImageNavEnv(
+          layout, count, seed=e.closed_loop_seed,
+          featurize=lambda frames: models.phi_inputs(config, metric,
+                                                     lm_params, frames),
+          image_size=int(ds.obs.shape[1]), success_radius=e.success_radius)
+      return env, env.env
+    env = nav_env.NavEnv(layout, count, seed=e.closed_loop_seed,
+                         success_radius=e.success_radius)
+    return env, env
+
+  summary = {}
+  if config.agent.get("practice_episodes", 0) > 0:
+    agent, summary = with_practice(config, agent, make_env,
+                                   navigation.ACTION_SET)
+  env, pos_env = make_env(n)
   rng = np.random.default_rng(e.closed_loop_seed)
   starts = pos_env.sample_free(n, rng)
   goals = pos_env.sample_free(n, rng)
@@ -163,7 +232,7 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
   return dict(protocol=PROTOCOL, obs=config.obs, success_rate=total / n,
               episodes=n,
               success_ci95=list(planning.wilson_interval(total, n)),
-              mean_steps=float(out["steps"].mean()),
+              mean_steps=float(out["steps"].mean()), **summary,
               max_steps=int(e.closed_loop_steps),
               seed=int(e.closed_loop_seed))
 
