@@ -169,6 +169,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.agent.lookahead = 2
     c.agent.hold_steps = 0
     c.agent.margin = 0.0
+    # the VAE baseline trained 4x the old 1 200 steps, where its held-out
+    # loss has flattened (experiments.vae_convergence, RESULTS.md)
+    c.eval.vae_steps = 4800
 
   if smoke:
     c.data.n_rollouts = 100
