@@ -153,6 +153,30 @@ class EpisodePlans:
     self.prunes = np.zeros(b, np.int64)
     self.usable = np.tile(np.asarray(agent.usable()), (b, 1))  # bool [B, N]
     self.margin_ok = np.ones(b, bool)
+    self._reverse = None  # the reversed graph, built on the first replan
+    self._host = None
+
+  def _replan(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode i's (next hops int32 [N], costs-to-go float32 [N]) on the
+    graph without its removed edges: one Dijkstra on the reversed graph,
+    built once, with those edges' costs set to inf (building the sparse
+    matrix costs ~10x the search)."""
+    if self._reverse is None:
+      self._host = jax.device_get((self.agent.graph.idx,
+                                   self.agent.graph.cost,
+                                   self.agent.graph.mask))
+      self._reverse = graph_lib.to_csr(self.agent.graph, "cost").T.tocsr()
+    idx, cost, mask = self._host
+    reverse = self._reverse.copy()
+    mask = mask.copy()
+    for src, dst in self.removed[i]:
+      lo, hi = reverse.indptr[dst], reverse.indptr[dst + 1]
+      reverse.data[lo + np.nonzero(reverse.indices[lo:hi] == src)[0]] = np.inf
+      mask[src] &= idx[src] != dst
+    goal = int(self.goal_nodes[i])
+    dist = scipy.sparse.csgraph.dijkstra(reverse, directed=True,
+                                         indices=[goal])[0]
+    return _hops_toward(idx, cost, mask, dist, goal), dist.astype(np.float32)
 
   def localise_costs(self) -> np.ndarray:
     """float32 [B, N] costs-to-go for the localisation margin: rows of inf
@@ -176,10 +200,7 @@ class EpisodePlans:
                                          self.agent.lookahead)
       self.usable[i, node[i]] = False
       self.margin_ok[i] = False
-      graph = without_edges(self.agent.graph, self.removed[i])
-      goal = self.goal_nodes[i:i + 1]
-      self.tables[i] = next_hops(graph, goal)[0]
-      self.costs[i] = costs_to_go(graph, goal)[0]
+      self.tables[i], self.costs[i] = self._replan(i)
       self.best[i], self.since[i] = np.inf, 0
       self.prunes[i] += 1
       pruned[i] = True
@@ -252,13 +273,20 @@ def next_hops(graph: Graph, goal_nodes: np.ndarray) -> np.ndarray:
   idx, cost, mask = jax.device_get((graph.idx, graph.cost, graph.mask))
   tables = np.empty((len(unique), graph.num_nodes), np.int32)
   for row, goal in enumerate(unique):
-    via = np.where(mask, cost + dist[row][idx], np.inf)  # [N, K]
-    best = np.argmin(via, axis=1)
-    hop = idx[np.arange(len(idx)), best].astype(np.int32)
-    hop[~np.isfinite(dist[row])] = -1
-    hop[goal] = goal
-    tables[row] = hop
+    tables[row] = _hops_toward(idx, cost, mask, dist[row], goal)
   return tables[inverse]
+
+
+def _hops_toward(idx: np.ndarray, cost: np.ndarray, mask: np.ndarray,
+                 dist: np.ndarray, goal: int) -> np.ndarray:
+  """int32 [N] next hops toward `goal` given every node's least cost to
+  it, dist [N] (inf: unreachable, hop -1); host graph arrays [N, K]."""
+  via = np.where(mask, cost + dist[idx], np.inf)  # [N, K]
+  best = np.argmin(via, axis=1)
+  hop = idx[np.arange(len(idx)), best].astype(np.int32)
+  hop[~np.isfinite(dist)] = -1
+  hop[goal] = goal
+  return hop
 
 
 def without_edges(graph: Graph, edges) -> Graph:

@@ -787,6 +787,21 @@ def test_episode_plans_prune_only_the_stuck_episode():
     assert not never.observe(np.array([0]), np.array([True])).any()
 
 
+def test_replanning_matches_planning_on_the_cut_graph():
+  graph = _graph(_both_ways([(0, 1), (1, 2), (2, 3)]) + [(0, 3)], n=4, k=3,
+                 costs=[1.0] * 6 + [0.5])
+  plans = agent_lib.EpisodePlans(_PlanningStub(graph, prune_after=1),
+                                 np.array([3, 3]))
+  for removed in ([(0, 3)], [(0, 3), (1, 2)]):  # the second disconnects 0-1
+    plans.removed[0] = removed
+    tables, costs = plans._replan(0)  # pylint: disable=protected-access
+    cut = agent_lib.without_edges(graph, removed)
+    np.testing.assert_array_equal(tables,
+                                  agent_lib.next_hops(cut, np.array([3]))[0])
+    np.testing.assert_array_equal(costs,
+                                  agent_lib.costs_to_go(cut, np.array([3]))[0])
+
+
 def test_lookahead_and_without_edges():
   graph = _graph(_both_ways([(0, 1), (1, 2), (2, 3)]), n=4, k=2)
   table = agent_lib.next_hops(graph, np.array([3]))[0]
