@@ -14,6 +14,7 @@ from p2v_jax import controller as controller_lib
 from p2v_jax import graph as graph_lib
 from p2v_jax import models
 from p2v_jax import plan2vec as p2v_lib
+from p2v_jax import agent as agent_lib
 from p2v_jax.agent import Agent
 from p2v_jax.eval import closed_loop
 
@@ -152,3 +153,79 @@ def test_closed_loop_episodes_from_rendered_frames():
     np.testing.assert_array_equal(stuck["success"], [False, False, True])
   finally:
     env.close()
+
+
+def test_stall_breaker_takes_the_next_nearest_action_while_stuck():
+  actions = np.array([[1.0, 0.9], [1.0, 0.9]])
+  breaker = closed_loop.StallBreaker(navigation.ACTION_SET, 2)
+  first = navigation.ACTION_SET[breaker.choose(actions)]
+  np.testing.assert_array_equal(first, [[0.5, 0.5], [0.5, 0.5]])
+  obs = np.array([[0.0, 0.0], [0.0, 0.0]])
+  breaker.observe(obs, np.array([[0.0, 0.0], [0.01, 0.0]]))  # 0 stuck
+  second = navigation.ACTION_SET[breaker.choose(actions)]
+  np.testing.assert_array_equal(second, [[0.5, 0.0], [0.5, 0.5]])
+  breaker.observe(obs, obs)
+  third = navigation.ACTION_SET[breaker.choose(actions)]
+  assert tuple(third[0]) == (0.0, 0.5)  # third nearest to (1, 0.9)
+  breaker.observe(obs, obs + 0.01)  # both moved: nearest again
+  np.testing.assert_array_equal(navigation.ACTION_SET[breaker.choose(
+      actions)], first)
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionDistance:
+  """A local metric on positions: one unit per 0.02."""
+
+  def scores(self, params, a, b):
+    del params
+    return jnp.linalg.norm(a - b, axis=-1) / 0.02
+
+
+def test_practice_finds_the_edge_through_the_wall():
+  """c_maze: nodes on both sides of the wall, joined by a cheap edge
+  through it (what a local metric that missed the wall adds) and by a
+  path around its tip. Practice episodes get stuck on the shortcut and
+  return it; the agent without it reaches the goal."""
+  env = nav_env.NavEnv("c_maze", 1, seed=0)
+  ds = navigation.generate(env.layout, n_rollouts=300, rollout_len=10,
+                           seed=1)
+  control = controller_lib.train(ds.obs, ds.actions, ds.traj_id,
+                                 hidden=(64, 64), max_offset=3, steps=500,
+                                 batch_size=256, quiet=True)
+  nodes = np.array([[0.0, 0.12], [0.0, -0.12], [0.1, 0.13], [0.18, 0.1],
+                    [0.18, 0.0], [0.18, -0.1], [0.1, -0.13]], np.float32)
+  edges = [(0, 1), (0, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 1)]
+  k = 3
+  idx = np.tile(np.arange(len(nodes))[:, None], (1, k)).astype(np.int32)
+  mask = np.zeros((len(nodes), k), bool)
+  cost = np.ones((len(nodes), k), np.float32)
+  for a, b in edges + [(b, a) for a, b in edges]:
+    slot = mask[a].sum()
+    idx[a, slot], mask[a, slot] = b, True
+    cost[a, slot] = 0.5 if {a, b} == {0, 1} else 1.0
+  graph = graph_lib.Graph(jnp.asarray(idx), jnp.asarray(cost),
+                          jnp.asarray(mask))
+  config = nav.get_config("c_maze_state,smoke")
+  net, params = models.build_embedding(config, nodes, 1)
+  agent = Agent(
+      metric=PositionDistance(), lm_params=None, phi_net=net,
+      phi_params=params, controller_net=control.net,
+      controller_params=control.params, graph=graph,
+      node_obs=jnp.asarray(nodes),
+      node_emb=p2v_lib.embed_nodes(net, params, jnp.asarray(nodes)),
+      prefilter=len(nodes), lookahead=1, full_speed=True)
+  start, goal = nodes[:1].astype(np.float64), nodes[1:2].astype(np.float64)
+  found = closed_loop.practice(env, agent, start, goal, 120,
+                               navigation.ACTION_SET, prune_after=5,
+                               break_stalls=True)
+  assert (0, 1) in found
+  assert closed_loop.practice(env, agent, start, goal, 60,
+                              navigation.ACTION_SET, prune_after=0) == []
+  blocked = closed_loop.run_episodes(env, agent, start, goal, 120,
+                                     navigation.ACTION_SET, True)
+  assert not blocked["success"][0]  # the shortcut leads into the wall
+  fixed = dataclasses.replace(agent, graph=agent_lib.without_edges(
+      graph, found))
+  out = closed_loop.run_episodes(env, fixed, start, goal, 120,
+                                 navigation.ACTION_SET, True)
+  assert out["success"][0]

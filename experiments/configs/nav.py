@@ -142,7 +142,13 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # practice episodes before the evaluation (0: none): each drops the edges
   # it gets stuck on for `practice_prune_after` steps, and the evaluated
   # agent plans on the graph without the union of them (closed_loop.practice)
-  c.agent.practice_episodes = 0
+  # 200 practice episodes, with the stall breaker (validation seed 999,
+  # seed-0 trainings): c_maze 0.62 -> 0.88 (breaker) -> 0.97 (both); table
+  # 0.96 -> 1.00 (breaker) / 0.99 (both); RESULTS.md
+  c.agent.practice_episodes = 200
+  # a step that left the observation unchanged: take the next nearest
+  # discrete action (closed_loop.StallBreaker)
+  c.agent.break_stalls = True
   c.agent.practice_prune_after = 20
   c.agent.practice_seed_offset = 1  # starts / goals: closed_loop_seed + this
 
@@ -169,6 +175,8 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.agent.lookahead = 2
     c.agent.hold_steps = 0
     c.agent.margin = 0.0
+    c.agent.break_stalls = False  # not validated on images yet
+    c.agent.practice_episodes = 0
     # the VAE baseline trained 4x the old 1 200 steps, where its held-out
     # loss has flattened (experiments.vae_convergence, RESULTS.md)
     c.eval.vae_steps = 4800
@@ -182,6 +190,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.eval.episodes = 200
     c.eval.vae_steps = 300
     c.eval.closed_loop_episodes = 0  # the suite's budget; tests set it
+    c.agent.practice_episodes = 0
     c.controller.steps = 500
     if image:
       c.plan2vec.steps = 2000

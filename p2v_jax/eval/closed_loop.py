@@ -45,15 +45,41 @@ from p2v_jax.metric_writer import MetricWriter
 PROTOCOL = "closed-loop-v1"
 
 
-def nearest_actions(actions: np.ndarray, action_set: np.ndarray
-                    ) -> np.ndarray:
+def nearest_actions(actions: np.ndarray, action_set: np.ndarray,
+                    rank: np.ndarray | None = None) -> np.ndarray:
   """int [B]: for each continuous action [B, A], the row of `action_set`
-  [K, A] with the largest cosine to it (ties: the first)."""
+  [K, A] with the largest cosine to it (ties: the first); with `rank` int
+  [B], the rank[b]-th largest instead (0: the nearest; taken mod K)."""
   a = np.asarray(actions, np.float64)
   s = np.asarray(action_set, np.float64)
   cos = (a @ s.T) / (np.linalg.norm(a, axis=1, keepdims=True) + 1e-9) \
       / np.linalg.norm(s, axis=1)[None]
-  return np.argmax(cos, axis=1)
+  if rank is None:
+    return np.argmax(cos, axis=1)
+  order = np.argsort(-cos, axis=1, kind="stable")
+  rank = np.asarray(rank) % len(s)
+  return order[np.arange(len(a)), rank]
+
+
+class StallBreaker:
+  """Which nearest discrete action each episode takes: the nearest in
+  direction, unless its last step left the observation unchanged (the
+  agent pushed into a wall or a corner; the same observation would get
+  the same action forever), then the next nearest, one more for every
+  further step that changes nothing. Reads observations only."""
+
+  def __init__(self, action_set: np.ndarray, num_envs: int):
+    self.action_set = action_set
+    self.stalled = np.zeros(num_envs, np.int64)
+
+  def choose(self, actions: np.ndarray) -> np.ndarray:
+    return nearest_actions(actions, self.action_set, self.stalled)
+
+  def observe(self, before: np.ndarray, after: np.ndarray) -> None:
+    """obs [B, D] before and after a step."""
+    same = np.all(np.abs(np.asarray(after, np.float64)
+                         - np.asarray(before, np.float64)) <= 1e-7, axis=1)
+    self.stalled = np.where(same, self.stalled + 1, 0)
 
 
 def train_controller(config, ds: TrajectoryDataset, inputs: np.ndarray,
@@ -96,13 +122,16 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
 
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
                  goals: np.ndarray, max_steps: int,
-                 action_set: np.ndarray) -> dict[str, np.ndarray]:
+                 action_set: np.ndarray, break_stalls: bool = False
+                 ) -> dict[str, np.ndarray]:
   """Lockstep episodes in a batched NavEnv (B = env.num_envs).
 
   Args:
     env: data_gen.nav_env.NavEnv (or ImageNavEnv) with B agents.
     starts, goals: float [B, 2] positions (ground truth, placed by the env).
     action_set: float [K, 2] the env's discrete actions.
+    break_stalls: discrete actions through `StallBreaker` (else always the
+      nearest in direction).
 
   Returns:
     success bool [B], steps int [B] (env steps taken).
@@ -110,6 +139,7 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
   obs, goal_obs = env.reset(starts, goals)
   b = len(obs)
   driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(b, bool))
+  breaker = StallBreaker(action_set, b) if break_stalls else None
   active = ~env.success(obs, goal_obs)
   success = ~active
   steps = np.zeros(b, np.int64)
@@ -117,7 +147,11 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     if not active.any():
       break
     out = driver.step(obs, active)
-    obs = env.step(nearest_actions(out["action"], action_set), active)
+    before = obs
+    obs = env.step(breaker.choose(out["action"]) if breaker else
+                   nearest_actions(out["action"], action_set), active)
+    if breaker:
+      breaker.observe(before, obs)
     steps += active
     reached = env.success(obs, goal_obs) & active
     success |= reached
@@ -127,7 +161,8 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
 
 def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
              goals: np.ndarray, max_steps: int, action_set: np.ndarray,
-             prune_after: int) -> list[tuple[int, int]]:
+             prune_after: int, break_stalls: bool = False
+             ) -> list[tuple[int, int]]:
   """Practice episodes that find edges the agent cannot execute.
 
   Each episode drops, for itself, the edges it is stuck on (its
@@ -147,12 +182,17 @@ def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
   driver = agent_lib.EpisodeDriver(trial, goal_obs, np.ones(b, bool))
   arrived = jax.jit(lambda o, g: trial.metric.scores(trial.lm_params, o, g)
                     <= trial.reach_score)
+  breaker = StallBreaker(action_set, b) if break_stalls else None
   active = ~np.asarray(arrived(obs, goal_obs))
   for _ in range(max_steps):
     if not active.any():
       break
     out = driver.step(obs, active)
-    obs = env.step(nearest_actions(out["action"], action_set), active)
+    before = obs
+    obs = env.step(breaker.choose(out["action"]) if breaker else
+                   nearest_actions(out["action"], action_set), active)
+    if breaker:
+      breaker.observe(before, obs)
     active &= ~np.asarray(arrived(obs, goal_obs))
   return sorted({e for edges in driver.plans.removed for e in edges})
 
@@ -172,7 +212,8 @@ def with_practice(config, agent: agent_lib.Agent, make_env,
     rng = np.random.default_rng(e.closed_loop_seed + a.practice_seed_offset)
     starts, goals = pos_env.sample_free(n, rng), pos_env.sample_free(n, rng)
     edges = practice(env, agent, starts, goals, e.closed_loop_steps,
-                     action_set, a.practice_prune_after)
+                     action_set, a.practice_prune_after,
+                     break_stalls=a.get("break_stalls", False))
   finally:
     if hasattr(env, "close"):
       env.close()
@@ -224,7 +265,8 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
   goals = pos_env.sample_free(n, rng)
   try:
     out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
-                       navigation.ACTION_SET)
+                       navigation.ACTION_SET,
+                       break_stalls=config.agent.get("break_stalls", False))
   finally:
     if config.obs == "image":
       env.close()

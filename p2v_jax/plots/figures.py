@@ -386,6 +386,10 @@ def plot_vae_convergence(path, rows, plateau_steps=None):
   ax.plot(steps, [r["heldout_loss"] for r in rows], "o-", label="held-out")
   ax.set_xscale("log")
   ax.set_xticks(steps, [str(s) for s in steps])
+  ax.minorticks_off()
+  losses = [r["heldout_loss"] for r in rows]
+  # +-2 % around the curve: a flat curve looks flat
+  ax.set_ylim(min(losses) * 0.98, max(losses) * 1.02)
   if plateau_steps is not None:
     ax.axvline(plateau_steps, color="gray", ls="--",
                label=f"plateau: {plateau_steps} steps")
