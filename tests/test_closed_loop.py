@@ -181,17 +181,14 @@ class PositionDistance:
     return jnp.linalg.norm(a - b, axis=-1) / 0.02
 
 
-def test_practice_finds_the_edge_through_the_wall():
+def test_practice_finds_the_edge_through_the_wall(open_room_agent):
   """c_maze: nodes on both sides of the wall, joined by a cheap edge
   through it (what a local metric that missed the wall adds) and by a
   path around its tip. Practice episodes get stuck on the shortcut and
-  return it; the agent without it reaches the goal."""
+  return it; the agent without it reaches the goal. (The open-room
+  controller: the point mass moves the same in every layout.)"""
+  _, open_room = open_room_agent
   env = nav_env.NavEnv("c_maze", 1, seed=0)
-  ds = navigation.generate(env.layout, n_rollouts=300, rollout_len=10,
-                           seed=1)
-  control = controller_lib.train(ds.obs, ds.actions, ds.traj_id,
-                                 hidden=(64, 64), max_offset=3, steps=500,
-                                 batch_size=256, quiet=True)
   nodes = np.array([[0.0, 0.12], [0.0, -0.12], [0.1, 0.13], [0.18, 0.1],
                     [0.18, 0.0], [0.18, -0.1], [0.1, -0.13]], np.float32)
   edges = [(0, 1), (0, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 1)]
@@ -209,8 +206,8 @@ def test_practice_finds_the_edge_through_the_wall():
   net, params = models.build_embedding(config, nodes, 1)
   agent = Agent(
       metric=PositionDistance(), lm_params=None, phi_net=net,
-      phi_params=params, controller_net=control.net,
-      controller_params=control.params, graph=graph,
+      phi_params=params, controller_net=open_room.controller_net,
+      controller_params=open_room.controller_params, graph=graph,
       node_obs=jnp.asarray(nodes),
       node_emb=p2v_lib.embed_nodes(net, params, jnp.asarray(nodes)),
       prefilter=len(nodes), lookahead=1, full_speed=True)
