@@ -147,7 +147,7 @@ def test_image_smoke_run_learns(tmp_path):
   # a few closed-loop-v1 episodes from rendered frames (the key, not a score)
   config.eval.closed_loop_episodes = 4
   config.eval.closed_loop_steps = 30
-  config.controller.steps = 200
+  config.controller.steps = 250  # one chunk (steps_per_call 250)
   results = pipeline.train_and_evaluate(config, str(tmp_path), make_dataset,
                                         make_heldout=make_heldout)
   loop = results["closed_loop"]
