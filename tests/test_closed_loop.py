@@ -38,6 +38,21 @@ def test_generated_navigation_data_records_actions():
              for a in ds.actions[~last])
 
 
+def grid_graph(points, spacing=0.05):
+  """The 4-neighbour graph (unit costs) of grid points [N, 2] `spacing`
+  apart."""
+  points = np.asarray(points)
+  n = len(points)
+  idx = np.tile(np.arange(n, dtype=np.int32)[:, None], (1, 4))
+  mask = np.zeros((n, 4), bool)
+  for i, p in enumerate(points):
+    near = np.nonzero(np.isclose(np.abs(points - p).sum(1), spacing,
+                                 atol=1e-4))[0]
+    idx[i, :len(near)], mask[i, :len(near)] = near, True
+  return graph_lib.Graph(jnp.asarray(idx), jnp.ones((n, 4), jnp.float32),
+                         jnp.asarray(mask))
+
+
 @pytest.fixture(scope="module")
 def open_room_agent():
   """Nodes on a grid over open_room with a 4-neighbour graph, an untrained
@@ -50,16 +65,7 @@ def open_room_agent():
                                  batch_size=256, quiet=True)
   side = np.linspace(-0.2, 0.2, 9)
   node_obs = np.array([(x, y) for x in side for y in side], np.float32)
-  n = len(node_obs)
-  idx = np.zeros((n, 4), np.int32)
-  mask = np.zeros((n, 4), bool)
-  for i, (x, y) in enumerate(node_obs):
-    near = np.nonzero(np.isclose(np.abs(node_obs - (x, y)).sum(1), 0.05,
-                                 atol=1e-4))[0]
-    idx[i, :len(near)], mask[i, :len(near)] = near, True
-    idx[i, len(near):] = i
-  graph = graph_lib.Graph(jnp.asarray(idx), jnp.ones((n, 4), jnp.float32),
-                          jnp.asarray(mask))
+  graph = grid_graph(node_obs)
   config = nav.get_config("open_room_state,smoke")
   metric, lm_params = models.build_local_metric(config, node_obs, 0)
   net, params = models.build_embedding(config, node_obs, 1)
@@ -123,16 +129,7 @@ def test_closed_loop_episodes_from_rendered_frames():
     side = np.linspace(-0.2, 0.2, 9)
     grid = np.array([(x, y) for x in side for y in side])
     node_obs = blob_centres(env.frames(grid))
-    n = len(grid)
-    idx = np.zeros((n, 4), np.int32)
-    mask = np.zeros((n, 4), bool)
-    for i, p in enumerate(grid):
-      near = np.nonzero(np.isclose(np.abs(grid - p).sum(1), 0.05,
-                                   atol=1e-4))[0]
-      idx[i, :len(near)], mask[i, :len(near)] = near, True
-      idx[i, len(near):] = i
-    graph = graph_lib.Graph(jnp.asarray(idx), jnp.ones((n, 4), jnp.float32),
-                            jnp.asarray(mask))
+    graph = grid_graph(grid)
     config = nav.get_config("open_room_state,smoke")
     net, params = models.build_embedding(config, node_obs, 1)
     agent = Agent(

@@ -24,6 +24,7 @@ Ground truth (the env's positions) scores episodes and nothing else.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 from typing import Any
@@ -120,6 +121,37 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       waypoint_score=a.waypoint_score, prune_after=a.prune_after)
 
 
+@functools.partial(jax.jit, static_argnames=("metric",))
+def _within_reach(metric, lm_params, obs, goal_obs, reach_score):
+  """bool [B]: the metric scores obs [B, D] within reach of goal_obs."""
+  return metric.scores(lm_params, obs, goal_obs) <= reach_score
+
+
+def _drive(env, agent: agent_lib.Agent, obs: np.ndarray,
+           goal_obs: np.ndarray, active: np.ndarray, max_steps: int,
+           action_set: np.ndarray, break_stalls: bool, finished,
+           steps: np.ndarray | None = None) -> agent_lib.EpisodeDriver:
+  """The per-step loop both closed-loop runs share: act, step the env,
+  (optionally) break stalls, end the episodes `finished(obs, active)`
+  says are over (bool [B]). Counts env steps into `steps`; returns the
+  driver (its plans hold what each episode pruned)."""
+  driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(len(obs), bool))
+  breaker = StallBreaker(action_set, len(obs))
+  active = active.copy()
+  for _ in range(max_steps):
+    if not active.any():
+      break
+    out = driver.step(obs, active)
+    before = obs
+    obs = env.step(breaker.choose(out["action"]), active)
+    if break_stalls:
+      breaker.observe(before, obs)
+    if steps is not None:
+      steps += active
+    active &= ~finished(obs, active)
+  return driver
+
+
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
                  goals: np.ndarray, max_steps: int,
                  action_set: np.ndarray, break_stalls: bool = False
@@ -137,25 +169,16 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     success bool [B], steps int [B] (env steps taken).
   """
   obs, goal_obs = env.reset(starts, goals)
-  b = len(obs)
-  driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(b, bool))
-  breaker = StallBreaker(action_set, b) if break_stalls else None
-  active = ~env.success(obs, goal_obs)
-  success = ~active
-  steps = np.zeros(b, np.int64)
-  for _ in range(max_steps):
-    if not active.any():
-      break
-    out = driver.step(obs, active)
-    before = obs
-    obs = env.step(breaker.choose(out["action"]) if breaker else
-                   nearest_actions(out["action"], action_set), active)
-    if breaker:
-      breaker.observe(before, obs)
-    steps += active
+  success = env.success(obs, goal_obs)
+  steps = np.zeros(len(obs), np.int64)
+
+  def finished(obs, active):
     reached = env.success(obs, goal_obs) & active
-    success |= reached
-    active &= ~reached
+    success[:] |= reached
+    return reached
+
+  _drive(env, agent, obs, goal_obs, ~success, max_steps, action_set,
+         break_stalls, finished, steps)
   return dict(success=success, steps=steps)
 
 
@@ -178,22 +201,11 @@ def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
   """
   trial = dataclasses.replace(agent, prune_after=prune_after)
   obs, goal_obs = env.reset(starts, goals)
-  b = len(obs)
-  driver = agent_lib.EpisodeDriver(trial, goal_obs, np.ones(b, bool))
-  arrived = jax.jit(lambda o, g: trial.metric.scores(trial.lm_params, o, g)
-                    <= trial.reach_score)
-  breaker = StallBreaker(action_set, b) if break_stalls else None
-  active = ~np.asarray(arrived(obs, goal_obs))
-  for _ in range(max_steps):
-    if not active.any():
-      break
-    out = driver.step(obs, active)
-    before = obs
-    obs = env.step(breaker.choose(out["action"]) if breaker else
-                   nearest_actions(out["action"], action_set), active)
-    if breaker:
-      breaker.observe(before, obs)
-    active &= ~np.asarray(arrived(obs, goal_obs))
+  arrived = lambda o: np.asarray(_within_reach(
+      trial.metric, trial.lm_params, jnp.asarray(o), jnp.asarray(goal_obs),
+      trial.reach_score))
+  driver = _drive(env, trial, obs, goal_obs, ~arrived(obs), max_steps,
+                  action_set, break_stalls, lambda o, _: arrived(o))
   return sorted({e for edges in driver.plans.removed for e in edges})
 
 
