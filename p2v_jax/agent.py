@@ -79,6 +79,10 @@ class Agent:
   # trusting where it localised and the edges toward its waypoint, for that
   # episode only, and replans (0: never); see `EpisodePlans`
   prune_after: int = 0
+  # localisation hysteresis: keep the previous step's node while the metric
+  # scores it within this of the closest candidate (0: off), so two nodes
+  # it cannot tell apart do not take turns being "here"
+  stay_margin: float = 0.0
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -101,10 +105,12 @@ class Agent:
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
-          cost_to_go=None, homing=None, held=None, usable=None):
+          cost_to_go=None, homing=None, held=None, usable=None,
+          prev_node=None):
     """One step for B episodes; see `agent_step` (`usable` bool [B, N]:
-    each episode's own nodes to localise on; None: `self.usable()`).
-    Returns host arrays."""
+    each episode's own nodes to localise on; None: `self.usable()`;
+    `prev_node` int32 [B], -1 for none: the last step's nodes, for
+    `stay_margin`). Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
         self.phi_params, self.controller_params, self.graph, self.node_obs,
@@ -117,7 +123,9 @@ class Agent:
         None if homing is None else jnp.asarray(homing),
         None if held is None else (jnp.asarray(held[0], jnp.float32),
                                    jnp.asarray(held[1])),
-        prefilter=self.prefilter, lookahead=self.lookahead,
+        None if prev_node is None or self.stay_margin <= 0
+        else jnp.asarray(prev_node, jnp.int32),
+        prefilter=self.prefilter, stay_margin=self.stay_margin, lookahead=self.lookahead,
         full_speed=self.full_speed, reach_score=self.reach_score,
         waypoint_score=self.waypoint_score,
         margin=self.margin if cost_to_go is not None else 0.0)
@@ -227,6 +235,7 @@ class EpisodeDriver:
     self.homing = np.zeros(b, bool)
     self.held_waypoint = np.zeros_like(self.goal_obs)
     self.held_for = np.full(b, 1 << 30)  # no waypoint held yet
+    self.node = np.full(b, -1, np.int32)  # last step's nodes (none yet)
     self._upload_plans()
 
   def _upload_plans(self) -> None:
@@ -243,7 +252,9 @@ class EpisodeDriver:
     out = a.act(obs, self.goal_obs, self.goal_nodes, self.tables,
                 self.use_plan, self.cost_to_go,
                 self.homing if a.commit_to_goal else None, held,
-                self.plans.usable if a.prune_after > 0 else None)
+                self.plans.usable if a.prune_after > 0 else None,
+                self.node)
+    self.node = out["node"]
     self.homing |= out["reached"]
     self.held_waypoint = out["waypoint"]
     pruned = self.plans.observe(out["node"], active & self.use_plan)
@@ -345,13 +356,18 @@ def _phi(net: nets.Network, params, obs: jax.Array) -> jax.Array:
 def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
                    node_emb, node_ok, obs: jax.Array, obs_emb: jax.Array,
                    prefilter: int, cost_to_go: jax.Array | None = None,
-                   margin: float = 0.0) -> jax.Array:
+                   margin: float = 0.0, prev_node: jax.Array | None = None,
+                   stay_margin: float = 0.0) -> jax.Array:
   """Phi prefilter then local-metric re-rank: int32 [B] nodes.
 
   With `cost_to_go` [B, N] and `margin` > 0, among the candidates that
   score within `margin` of the closest, the one nearest the goal on the
   graph is chosen: two nodes the metric cannot tell apart no longer take
   turns being "here" (each sending the agent back toward the other).
+  With `prev_node` [B] (-1: none) and `stay_margin` > 0, an observation
+  stays on its previous node while that node may be chosen and the metric
+  scores it within `stay_margin` of the closest candidate (hysteresis; the
+  previous node need not be among the candidates).
 
   Args:
     node_obs: [N, D]; node_emb: [N, d]; node_ok: bool [N] (or [B, N], per
@@ -374,7 +390,18 @@ def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
                      jnp.inf)
     choice = jnp.where(jnp.isfinite(jnp.min(togo, 1)), jnp.argmin(togo, 1),
                        choice)
-  return jnp.take_along_axis(cand, choice[:, None], 1)[:, 0]
+  node = jnp.take_along_axis(cand, choice[:, None], 1)[:, 0]
+  if prev_node is not None and stay_margin > 0:
+    if prev_node.shape != (b,):
+      raise ValueError(f"localise_nodes expects prev_node [{b}], got "
+                       f"{prev_node.shape}")
+    prev = jnp.maximum(prev_node, 0)
+    prev_ok = jnp.broadcast_to(node_ok, sq.shape)[jnp.arange(b), prev]
+    prev_score = metric.scores(lm_params, obs, node_obs[prev])
+    stay = ((prev_node >= 0) & prev_ok
+            & (prev_score <= jnp.min(scores, 1) + stay_margin))
+    node = jnp.where(stay, prev, node)
+  return node
 
 
 @functools.partial(jax.jit, static_argnames=("metric", "phi_net",
@@ -397,13 +424,14 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
-    "full_speed", "margin", "reach_score", "waypoint_score"))
+    "full_speed", "margin", "reach_score", "waypoint_score", "stay_margin"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
-               homing=None, held=None, *, prefilter: int, lookahead: int,
-               full_speed: bool = False, margin: float = 0.0,
-               reach_score: float = 0.5, waypoint_score: float = 0.0):
+               homing=None, held=None, prev_node=None, *, prefilter: int,
+               lookahead: int, full_speed: bool = False, margin: float = 0.0,
+               reach_score: float = 0.5, waypoint_score: float = 0.0,
+               stay_margin: float = 0.0):
   """One closed-loop step for B episodes.
 
   The waypoint is `lookahead` hops along the way to the goal; with
@@ -432,6 +460,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
       `hold` keep that waypoint until the local metric scores it within
       `reach_score` of the observation (or the goal is in reach); the
       caller clears `hold` after `Agent.hold_steps` steps.
+    prev_node: int32 [B] last step's nodes (-1: none), with `stay_margin`
+      for localisation hysteresis (`localise_nodes`); None: off.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
@@ -441,7 +471,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   """
   obs_emb = _phi(phi_net, phi_params, obs)
   node = localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,
-                        obs_emb, prefilter, cost_to_go, margin)
+                        obs_emb, prefilter, cost_to_go, margin, prev_node,
+                        stay_margin)
   goal_emb = node_emb[goal_nodes]
 
   def one(start, goal, goal_e, table, plan):

@@ -4,4 +4,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-.venv/bin/python -m pytest tests "$@"
+# Two workers (the machines have 2 cores; most tests are single-threaded),
+# whole files per worker so module fixtures are built once.
+.venv/bin/python -m pytest tests -n 2 --dist loadfile "$@"

@@ -904,6 +904,28 @@ def test_localise_margin_prefers_progress():
   assert int(unreachable[0]) == 0
 
 
+def test_localise_stay_margin_keeps_the_previous_node():
+  # Scores (2 x distance) from the query: node 0 0.1, node 1 0.3, node 2 far.
+  # Hysteresis keeps the last node 1 within 0.5 of the closest, drops it
+  # outside 0.1, ignores -1 and a node localisation may not choose.
+  metric, params = _distance_metric()
+  node_obs = jnp.asarray([[0.0, 0.0], [0.2, 0.0], [5.0, 5.0]], jnp.float32)
+  obs = jnp.asarray([[0.05, 0.0]] * 4, jnp.float32)
+  prev = jnp.asarray([1, 1, -1, 2], jnp.int32)
+
+  def localise(margin, ok=None):
+    ok = jnp.ones(3, bool) if ok is None else ok
+    return np.asarray(agent_lib.localise_nodes(
+        metric, params, node_obs, node_obs, ok, obs, obs, 2, prev_node=prev,
+        stay_margin=margin))
+
+  assert localise(0.5).tolist() == [1, 1, 0, 0]  # node 2 scores 14 away
+  assert localise(0.1).tolist() == [0, 0, 0, 0]
+  assert localise(20.0).tolist() == [1, 1, 0, 2]
+  assert localise(20.0, jnp.asarray([True, False, False])).tolist() == [
+      0, 0, 0, 0]
+
+
 class _TwiceDistance:
   """A stand-in local metric: score = 2 x Euclidean distance."""
 

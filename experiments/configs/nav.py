@@ -151,6 +151,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.agent.break_stalls = True
   c.agent.practice_prune_after = 20
   c.agent.practice_seed_offset = 1  # starts / goals: closed_loop_seed + this
+  # localisation hysteresis: stay on the last node while the metric scores
+  # it within this of the closest (agent.localise_nodes; 0: off)
+  c.agent.stay_margin = 0.0
 
   if image:
     c.local_metric.batch_size = 128

@@ -118,7 +118,8 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       prefilter=a.prefilter, lookahead=a.lookahead, full_speed=True,
       margin=a.margin, commit_to_goal=a.commit_to_goal,
       hold_steps=a.hold_steps, reach_score=a.reach_score,
-      waypoint_score=a.waypoint_score, prune_after=a.prune_after)
+      waypoint_score=a.waypoint_score, prune_after=a.prune_after,
+      stay_margin=a.stay_margin)
 
 
 @functools.partial(jax.jit, static_argnames=("metric",))
