@@ -250,8 +250,12 @@ def train_and_evaluate(config: ml_collections.ConfigDict, workdir: str,
 
 def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
                 compile_stats: CompileStats) -> dict[str, Any]:
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax.eval import closed_loop
   os.makedirs(workdir, exist_ok=True)
-  write_config(config, workdir, check_only=True)
+  # a run may resume (or be re-evaluated) with other closed-loop settings:
+  # they change nothing trained (results.json records the config used)
+  write_config(config, workdir, check_only=True, ignore=closed_loop.TEST_TIME)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   timings = {}
 
@@ -263,7 +267,8 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
     return out
 
   ds = timed("data", lambda: load_dataset(config, workdir, make_dataset))
-  write_config(config, workdir)  # after the data loaded: bad input leaves none
+  write_config(config, workdir,  # after the data loaded: bad input leaves none
+               ignore=closed_loop.TEST_TIME)
   train_ds = without_ground_truth(ds)
   log(f"[data] {ds.num_frames} frames, "
       f"{len(np.unique(ds.traj_id))} trajectories")
@@ -306,8 +311,6 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
             config, load_heldout(config, workdir, make_heldout), metric,
             lm_params, net, params, graph, ds, inputs))
   if config.eval.get("closed_loop_episodes", 0):
-    # pylint: disable-next=import-outside-toplevel
-    from p2v_jax.eval import closed_loop
     results["closed_loop"] = timed("eval_closed_loop", lambda: closed_loop
                                    .evaluate(config, ds, metric, lm_params,
                                              net, params, inputs, graph,

@@ -223,3 +223,19 @@ def test_practice_finds_the_edge_through_the_wall(open_room_agent):
   out = closed_loop.run_episodes(env, fixed, start, goal, 120,
                                  navigation.ACTION_SET, True)
   assert out["success"][0]
+
+
+def test_a_workdir_takes_other_closed_loop_settings_not_other_training(
+    tmp_path):
+  # the check a navigation run makes of its workdir's config.json
+  from p2v_jax import pipeline  # pylint: disable=import-outside-toplevel
+  config = nav.get_config("c_maze_state,smoke")
+  pipeline.write_config(config, str(tmp_path))
+  retuned = config.copy_and_resolve_references()
+  retuned.agent.stay_margin, retuned.eval.closed_loop_seed = 0.5, 999
+  pipeline.write_config(retuned, str(tmp_path), ignore=closed_loop.TEST_TIME)
+  retrained = config.copy_and_resolve_references()
+  retrained.local_metric.steps += 1
+  with pytest.raises(ValueError, match="local_metric"):
+    pipeline.write_config(retrained, str(tmp_path),
+                          ignore=closed_loop.TEST_TIME)
