@@ -14,6 +14,8 @@ frame always gives the same bytes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+import functools
 import os
 import sys
 from typing import Self
@@ -119,6 +121,25 @@ def open_renderer(model: mujoco.MjModel, height: int, width: int,
   return renderer
 
 
+def render_poses(renderer: mujoco.Renderer, data: mujoco.MjData,
+                 camera: mujoco.MjvCamera | int | str, poses: np.ndarray,
+                 place: Callable[[np.ndarray], None], out: np.ndarray) -> None:
+  """Renders one RGB frame per pose into a preallocated array.
+
+  Args:
+    renderer: an open mujoco.Renderer (its scene flags as they are).
+    data: the MjData the frames are drawn from.
+    camera: the camera update_scene looks through.
+    poses: [M, ...] poses, one per frame.
+    place: place(pose) poses `data` for one frame.
+    out: uint8 [>= M, H, W, 3]; frame k is written into out[k].
+  """
+  for k, pose in enumerate(poses):
+    place(pose)
+    renderer.update_scene(data, camera)
+    renderer.render(out=out[k])
+
+
 class TopDownRenderer:
   """Square grey frames of a model posed by qpos, from one named camera.
 
@@ -174,13 +195,11 @@ class TopDownRenderer:
     size = self.image_size
     grey = np.empty((len(qpos), size, size), np.uint8)
     rgb = np.empty((min(_CHUNK, len(qpos)), size, size, 3), np.uint8)
-    data, renderer = self._data, self._renderer
+    data = self._data
+    place = functools.partial(self._place, data)
     for begin in range(0, len(qpos), _CHUNK):
       chunk = qpos[begin:begin + _CHUNK]
-      for k, pose in enumerate(chunk):
-        self._place(data, pose)
-        renderer.update_scene(data, self._camera)
-        renderer.render(out=rgb[k])
+      render_poses(self._renderer, data, self._camera, chunk, place, rgb)
       grey[begin:begin + len(chunk)] = rgb_to_grey(rgb[:len(chunk)])
     return grey
 

@@ -1,4 +1,5 @@
-"""data_gen.ogbench_pixels: OGBench PointMaze pixel frames and datasets."""
+"""data_gen.ogbench_pixels: OGBench PointMaze pixel frames and datasets;
+data_gen.ogbench_pixels_compare's CLI."""
 
 import os
 import re
@@ -143,3 +144,14 @@ def test_cli_error_is_one_line_and_exit_1(tmp_path):
   lines = run.stderr.strip().splitlines()
   assert len(lines) == 1 and lines[0].startswith("error: ") and src in lines[0]
   assert not os.path.exists(tmp_path / "out.npz")
+
+
+def test_compare_cli_without_out_is_one_line_error_and_exit_1():
+  run = subprocess.run(
+      [sys.executable, "-m", "data_gen.ogbench_pixels_compare"],
+      cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+      check=False)
+  assert run.returncode == 1
+  lines = run.stderr.strip().splitlines()
+  assert len(lines) == 1 and lines[0].startswith("error: ")
+  assert "--out" in lines[0]
