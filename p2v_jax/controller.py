@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import json
 import os
 from typing import Any
 
@@ -157,8 +159,15 @@ def train(obs: np.ndarray, actions: np.ndarray, episode: np.ndarray, *,
   chunk = make_train_chunk(net, optimizer, batch_size, max_offset,
                            steps_per_call, seed)
   data = control_data(obs, actions, episode)
-  ckpt = (Checkpointer(os.path.join(workdir, "checkpoints", "controller"))
-          if workdir else None)
+  # one checkpoint folder per setting (all but `steps`, which resumes): a
+  # re-evaluation with another controller config must not restore this one
+  key = hashlib.sha256(json.dumps(dict(
+      hidden=list(hidden), max_offset=max_offset, batch_size=batch_size,
+      learning_rate=learning_rate, steps_per_call=steps_per_call, seed=seed,
+      obs=list(obs.shape), actions=list(actions.shape)),
+      sort_keys=True).encode()).hexdigest()[:12]
+  ckpt = (Checkpointer(os.path.join(workdir, "checkpoints", "controller",
+                                    key)) if workdir else None)
   state = training.run_resumable(
       stage="controller", state=state, chunk_fn=lambda s: chunk(s, data),
       total_steps=steps, steps_per_call=steps_per_call, checkpointer=ckpt,

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -239,3 +240,22 @@ def test_a_workdir_takes_other_closed_loop_settings_not_other_training(
   with pytest.raises(ValueError, match="local_metric"):
     pipeline.write_config(retrained, str(tmp_path),
                           ignore=closed_loop.TEST_TIME)
+
+
+def test_controller_checkpoint_is_kept_per_setting(tmp_path):
+  # a controller fitted under other settings is never restored as this one
+  env = nav_env.NavEnv("open_room", 1, seed=0)
+  ds = navigation.generate(env.layout, n_rollouts=40, rollout_len=10, seed=2)
+
+  def fit(max_offset, steps=50):
+    control = controller_lib.train(
+        ds.obs, ds.actions, ds.traj_id, hidden=(16,), max_offset=max_offset,
+        steps=steps, batch_size=32, steps_per_call=50, workdir=str(tmp_path),
+        quiet=True)
+    return np.concatenate([np.ravel(x) for x in
+                           jax.tree_util.tree_leaves(control.params)])
+
+  first = fit(3)
+  assert not np.array_equal(fit(2), first)
+  np.testing.assert_array_equal(fit(3), first)  # restored, not refitted
+  assert not np.array_equal(fit(3, steps=100), first)  # resumed further
