@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -55,6 +56,33 @@ def test_smoke_run_learns(smoke_run):
   assert results["success_rate"] >= 0.8
   assert results["local_metric"]["accuracy"] >= 0.9
   assert results["graph"]["components"] == 1
+
+
+@pytest.mark.slow
+def test_closed_loop_reevaluation_updates_results_json(smoke_run, tmp_path):
+  # other closed-loop settings on a finished run: closed_loop.json, and with
+  # update_results results.json's closed_loop; never for a validation seed
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax.eval import closed_loop
+  workdir = str(tmp_path / "run")
+  shutil.copytree(smoke_run[0], workdir)
+  with open(os.path.join(workdir, "results.json")) as f:
+    before = json.load(f)
+  config = tiny_config(**SHORT, **CLOSED_LOOP)
+  config.eval.closed_loop_episodes = 4
+  config.controller.max_offset = 1
+  validation = config.copy_and_resolve_references()
+  validation.eval.closed_loop_seed = 999
+  with pytest.raises(ValueError, match="validation seed"):
+    closed_loop.evaluate_workdir(validation, workdir, update_results=True)
+  result = closed_loop.evaluate_workdir(config, workdir, update_results=True)
+  with open(os.path.join(workdir, "results.json")) as f:
+    after = json.load(f)
+  loop = after.pop("closed_loop")
+  assert loop["episodes"] == 4 and result["episodes"] == 4
+  assert loop["success_rate"] == result["success_rate"]
+  assert loop["evaluated"]["controller"]["max_offset"] == 1
+  assert after == {k: v for k, v in before.items() if k != "closed_loop"}
 
 
 @pytest.mark.slow

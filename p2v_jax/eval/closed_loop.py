@@ -298,17 +298,42 @@ TEST_TIME = ("agent", "controller", "quiet", "figures",
              "eval.closed_loop_seed")
 
 
-def evaluate_workdir(config, workdir: str) -> dict[str, Any]:
+def evaluate_workdir(config, workdir: str,
+                     update_results: bool = False) -> dict[str, Any]:
   """closed-loop-v1 for a finished navigation run, with `config`'s agent,
   controller and closed-loop settings (which may differ from the run's):
   restores the trained stages (pipeline.load_trained), fits or restores
-  the controller, writes WORKDIR/closed_loop.json and returns it."""
+  the controller, writes WORKDIR/closed_loop.json and returns it.
+
+  With `update_results`, WORKDIR/results.json's `closed_loop` becomes this
+  evaluation (its own commit and test-time settings under
+  `closed_loop.evaluated`; the rest of results.json is untouched), so
+  tables built from results.json read it."""
   # pylint: disable-next=import-outside-toplevel
   from p2v_jax import pipeline
+  if update_results:
+    with open(os.path.join(workdir, "config.json")) as f:
+      reported = json.load(f)["eval"].get("closed_loop_seed")
+    if config.eval.closed_loop_seed != reported:
+      raise ValueError(
+          f"{workdir}: closed_loop_seed {config.eval.closed_loop_seed} is "
+          f"not the run's reported seed {reported} (a validation seed): "
+          "results.json is left as it is")
   run = pipeline.load_trained(config, workdir, ignore=TEST_TIME)
   result = evaluate(config, run.dataset, run.metric, run.lm_params, run.net,
                     run.params, run.inputs, run.graph, workdir)
   result.update(agent=config.agent.to_dict(), **files.provenance(config))
   files.write_text(os.path.join(workdir, "closed_loop.json"),
                    json.dumps(result, indent=2, sort_keys=True))
+  if update_results:
+    path = os.path.join(workdir, "results.json")
+    with open(path) as f:
+      results = json.load(f)
+    entry = {k: v for k, v in result.items()
+             if k not in ("agent", "config", "versions")}
+    entry["evaluated"] = {
+        "commit": result.get("commit"), "dirty": result.get("dirty"),
+        **{k: result["config"][k] for k in ("agent", "controller")}}
+    results["closed_loop"] = entry
+    files.write_text(path, json.dumps(results, indent=2, sort_keys=True))
   return result
