@@ -170,6 +170,19 @@ def test_stall_breaker_takes_the_next_nearest_action_while_stuck():
       actions)], first)
 
 
+def test_cycle_breaker_counts_a_step_back_as_stuck():
+  # episode 0 steps A -> B -> A (a to-and-fro), episode 1 A -> B -> C
+  actions = np.array([[1.0, 0.9], [1.0, 0.9]])
+  a, b, c = np.zeros(2), np.array([0.01, 0.0]), np.array([0.02, 0.0])
+  for cycles, expected in ((True, [1, 0]), (False, [0, 0])):
+    breaker = closed_loop.StallBreaker(navigation.ACTION_SET, 2, cycles)
+    breaker.observe(np.stack([a, a]), np.stack([b, b]))
+    breaker.observe(np.stack([b, b]), np.stack([a, c]))
+    assert breaker.stalled.tolist() == expected
+    rows = breaker.choose(actions)  # the next nearest after a step back
+    assert (rows[0] != rows[1]) == cycles
+
+
 @dataclasses.dataclass(frozen=True)
 class PositionDistance:
   """A local metric on positions: one unit per 0.02."""

@@ -149,6 +149,8 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # a step that left the observation unchanged: take the next nearest
   # discrete action (closed_loop.StallBreaker)
   c.agent.break_stalls = True
+  # ... and a step back to the observation of two steps before (a to-and-fro)
+  c.agent.break_cycles = False
   c.agent.practice_prune_after = 20
   c.agent.practice_seed_offset = 1  # starts / goals: closed_loop_seed + this
   # localisation hysteresis: stay on the last node while the metric scores

@@ -67,20 +67,30 @@ class StallBreaker:
   direction, unless its last step left the observation unchanged (the
   agent pushed into a wall or a corner; the same observation would get
   the same action forever), then the next nearest, one more for every
-  further step that changes nothing. Reads observations only."""
+  further step that changes nothing. With `cycles`, a step back to the
+  observation of two steps before (the agent stepping to and fro between
+  two places, each one's action undoing the other's) counts as such a
+  step too. Reads observations only."""
 
-  def __init__(self, action_set: np.ndarray, num_envs: int):
+  def __init__(self, action_set: np.ndarray, num_envs: int,
+               cycles: bool = False):
     self.action_set = action_set
+    self.cycles = cycles
     self.stalled = np.zeros(num_envs, np.int64)
+    self._two_ago = None  # obs [B, D] before the last step's `before`
 
   def choose(self, actions: np.ndarray) -> np.ndarray:
     return nearest_actions(actions, self.action_set, self.stalled)
 
   def observe(self, before: np.ndarray, after: np.ndarray) -> None:
     """obs [B, D] before and after a step."""
-    same = np.all(np.abs(np.asarray(after, np.float64)
-                         - np.asarray(before, np.float64)) <= 1e-7, axis=1)
-    self.stalled = np.where(same, self.stalled + 1, 0)
+    before = np.asarray(before, np.float64)
+    after = np.asarray(after, np.float64)
+    stuck = np.all(np.abs(after - before) <= 1e-7, axis=1)
+    if self.cycles and self._two_ago is not None:
+      stuck |= np.all(np.abs(after - self._two_ago) <= 1e-7, axis=1)
+    self._two_ago = before
+    self.stalled = np.where(stuck, self.stalled + 1, 0)
 
 
 def train_controller(config, ds: TrajectoryDataset, inputs: np.ndarray,
@@ -131,13 +141,14 @@ def _within_reach(metric, lm_params, obs, goal_obs, reach_score):
 def _drive(env, agent: agent_lib.Agent, obs: np.ndarray,
            goal_obs: np.ndarray, active: np.ndarray, max_steps: int,
            action_set: np.ndarray, break_stalls: bool, finished,
-           steps: np.ndarray | None = None) -> agent_lib.EpisodeDriver:
+           steps: np.ndarray | None = None,
+           break_cycles: bool = False) -> agent_lib.EpisodeDriver:
   """The per-step loop both closed-loop runs share: act, step the env,
   (optionally) break stalls, end the episodes `finished(obs, active)`
   says are over (bool [B]). Counts env steps into `steps`; returns the
   driver (its plans hold what each episode pruned)."""
   driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(len(obs), bool))
-  breaker = StallBreaker(action_set, len(obs))
+  breaker = StallBreaker(action_set, len(obs), cycles=break_cycles)
   active = active.copy()
   for _ in range(max_steps):
     if not active.any():
@@ -155,8 +166,8 @@ def _drive(env, agent: agent_lib.Agent, obs: np.ndarray,
 
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
                  goals: np.ndarray, max_steps: int,
-                 action_set: np.ndarray, break_stalls: bool = False
-                 ) -> dict[str, np.ndarray]:
+                 action_set: np.ndarray, break_stalls: bool = False,
+                 break_cycles: bool = False) -> dict[str, np.ndarray]:
   """Lockstep episodes in a batched NavEnv (B = env.num_envs).
 
   Args:
@@ -164,7 +175,7 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     starts, goals: float [B, 2] positions (ground truth, placed by the env).
     action_set: float [K, 2] the env's discrete actions.
     break_stalls: discrete actions through `StallBreaker` (else always the
-      nearest in direction).
+      nearest in direction); break_cycles: its two-step cycles too.
 
   Returns:
     success bool [B], steps int [B] (env steps taken).
@@ -179,14 +190,14 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     return reached
 
   _drive(env, agent, obs, goal_obs, ~success, max_steps, action_set,
-         break_stalls, finished, steps)
+         break_stalls, finished, steps, break_cycles)
   return dict(success=success, steps=steps)
 
 
 def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
              goals: np.ndarray, max_steps: int, action_set: np.ndarray,
-             prune_after: int, break_stalls: bool = False
-             ) -> list[tuple[int, int]]:
+             prune_after: int, break_stalls: bool = False,
+             break_cycles: bool = False) -> list[tuple[int, int]]:
   """Practice episodes that find edges the agent cannot execute.
 
   Each episode drops, for itself, the edges it is stuck on (its
@@ -206,7 +217,8 @@ def practice(env, agent: agent_lib.Agent, starts: np.ndarray,
       trial.metric, trial.lm_params, jnp.asarray(o), jnp.asarray(goal_obs),
       trial.reach_score))
   driver = _drive(env, trial, obs, goal_obs, ~arrived(obs), max_steps,
-                  action_set, break_stalls, lambda o, _: arrived(o))
+                  action_set, break_stalls, lambda o, _: arrived(o),
+                  break_cycles=break_cycles)
   return sorted({e for edges in driver.plans.removed for e in edges})
 
 
@@ -226,7 +238,8 @@ def with_practice(config, agent: agent_lib.Agent, make_env,
     starts, goals = pos_env.sample_free(n, rng), pos_env.sample_free(n, rng)
     edges = practice(env, agent, starts, goals, e.closed_loop_steps,
                      action_set, a.practice_prune_after,
-                     break_stalls=a.get("break_stalls", False))
+                     break_stalls=a.get("break_stalls", False),
+                     break_cycles=a.get("break_cycles", False))
   finally:
     if hasattr(env, "close"):
       env.close()
@@ -279,7 +292,8 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
   try:
     out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
                        navigation.ACTION_SET,
-                       break_stalls=config.agent.get("break_stalls", False))
+                       break_stalls=config.agent.get("break_stalls", False),
+                       break_cycles=config.agent.get("break_cycles", False))
   finally:
     if config.obs == "image":
       env.close()
