@@ -170,17 +170,21 @@ def test_stall_breaker_takes_the_next_nearest_action_while_stuck():
       actions)], first)
 
 
-def test_cycle_breaker_counts_a_step_back_as_stuck():
-  # episode 0 steps A -> B -> A (a to-and-fro), episode 1 A -> B -> C
+def test_cycle_breaker_counts_returns_to_an_observation():
+  # episode 0 steps A -> B -> C -> A -> A (a loop, then a stall), episode 1
+  # A -> B -> C -> D -> E
   actions = np.array([[1.0, 0.9], [1.0, 0.9]])
-  a, b, c = np.zeros(2), np.array([0.01, 0.0]), np.array([0.02, 0.0])
-  for cycles, expected in ((True, [1, 0]), (False, [0, 0])):
+  pos = [np.array([x, 0.0]) for x in (0.0, 0.01, 0.02, 0.03, 0.04)]
+  path0, path1 = [0, 1, 2, 0, 0], [0, 1, 2, 3, 4]
+  for cycles, expected in ((True, [[0, 0], [0, 0], [1, 0], [2, 0]]),
+                           (False, [[0, 0], [0, 0], [0, 0], [1, 0]])):
     breaker = closed_loop.StallBreaker(navigation.ACTION_SET, 2, cycles)
-    breaker.observe(np.stack([a, a]), np.stack([b, b]))
-    breaker.observe(np.stack([b, b]), np.stack([a, c]))
-    assert breaker.stalled.tolist() == expected
-    rows = breaker.choose(actions)  # the next nearest after a step back
-    assert (rows[0] != rows[1]) == cycles
+    for t in range(4):
+      breaker.observe(np.stack([pos[path0[t]], pos[path1[t]]]),
+                      np.stack([pos[path0[t + 1]], pos[path1[t + 1]]]))
+      assert breaker.stalled.tolist() == expected[t], (cycles, t)
+    rows = breaker.choose(actions)  # the episode that looped: next nearest
+    assert rows[0] != rows[1]
 
 
 @dataclasses.dataclass(frozen=True)

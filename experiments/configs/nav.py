@@ -149,7 +149,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # a step that left the observation unchanged: take the next nearest
   # discrete action (closed_loop.StallBreaker)
   c.agent.break_stalls = True
-  # ... and a step back to the observation of two steps before (a to-and-fro)
+  # ... and every return to an observation seen before in the episode
   c.agent.break_cycles = False
   c.agent.practice_prune_after = 20
   c.agent.practice_seed_offset = 1  # starts / goals: closed_loop_seed + this
@@ -180,7 +180,17 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
     c.agent.lookahead = 2
     c.agent.hold_steps = 0
     c.agent.margin = 0.0
-    c.agent.break_stalls = False  # not validated on images yet
+    # validation episodes (seed 999) of the seed-0 trainings, c_maze / table
+    # / open_room: 0.805 / 0.84 / 0.95 before (on the test seed); the
+    # controller fitted to one-step targets only: table 0.82 -> 0.96 (the
+    # 1..3-step targets blurred its direction at walls); with the stall
+    # breaker counting returns to any earlier observation: 1.00 / 1.00 /
+    # 1.00 (c_maze was 0.86 with stalls only); 200 practice episodes did
+    # not help (c_maze 0.85, with an earlier two-step version of the rule)
+    # and are off (RESULTS.md)
+    c.controller.max_offset = 1
+    c.agent.break_stalls = True
+    c.agent.break_cycles = True
     c.agent.practice_episodes = 0
     # the VAE baseline trained 4x the old 1 200 steps, where its held-out
     # loss has flattened (experiments.vae_convergence, RESULTS.md)

@@ -67,17 +67,19 @@ class StallBreaker:
   direction, unless its last step left the observation unchanged (the
   agent pushed into a wall or a corner; the same observation would get
   the same action forever), then the next nearest, one more for every
-  further step that changes nothing. With `cycles`, a step back to the
-  observation of two steps before (the agent stepping to and fro between
-  two places, each one's action undoing the other's) counts as such a
-  step too. Reads observations only."""
+  further step that changes nothing. With `cycles`, the rank is instead
+  how often the episode saw this observation before: an agent stepping
+  to and fro between places (each one's action undoing another's) tries
+  the next nearest action at every return, so a loop of any length is
+  left once an action out of it is tried (a stall is a return too).
+  Reads observations only."""
 
   def __init__(self, action_set: np.ndarray, num_envs: int,
                cycles: bool = False):
     self.action_set = action_set
     self.cycles = cycles
     self.stalled = np.zeros(num_envs, np.int64)
-    self._two_ago = None  # obs [B, D] before the last step's `before`
+    self._seen = [dict() for _ in range(num_envs)]  # obs bytes -> visits
 
   def choose(self, actions: np.ndarray) -> np.ndarray:
     return nearest_actions(actions, self.action_set, self.stalled)
@@ -86,11 +88,16 @@ class StallBreaker:
     """obs [B, D] before and after a step."""
     before = np.asarray(before, np.float64)
     after = np.asarray(after, np.float64)
-    stuck = np.all(np.abs(after - before) <= 1e-7, axis=1)
-    if self.cycles and self._two_ago is not None:
-      stuck |= np.all(np.abs(after - self._two_ago) <= 1e-7, axis=1)
-    self._two_ago = before
-    self.stalled = np.where(stuck, self.stalled + 1, 0)
+    if not self.cycles:
+      same = np.all(np.abs(after - before) <= 1e-7, axis=1)
+      self.stalled = np.where(same, self.stalled + 1, 0)
+      return
+    for i, seen in enumerate(self._seen):
+      if not seen:
+        seen[before[i].tobytes()] = 1
+      key = after[i].tobytes()
+      self.stalled[i] = seen.get(key, 0)
+      seen[key] = self.stalled[i] + 1
 
 
 def train_controller(config, ds: TrajectoryDataset, inputs: np.ndarray,
