@@ -17,6 +17,7 @@ import numpy as np
 import optax
 from flax import nnx, struct
 
+from p2v_jax import mesh as mesh_lib
 from p2v_jax import training
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.nets import Network
@@ -179,8 +180,12 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
                      batch_size: int, steps_per_call: int, seed: int,
-                     unroll: bool = False):
+                     unroll: bool = False, mesh=None):
   """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
+
+  With a `mesh` (p2v_jax/mesh.py; state and data replicated on it) each
+  step's batch of pairs is split over its devices and the compiler
+  averages the gradients; `batch_size` must divide by the device count.
 
   Each step draws its batch from `fold_in(key(seed), step)`, so results do
   not depend on how steps are grouped into calls or on restarts.
@@ -197,8 +202,10 @@ def make_train_chunk(metric: LocalMetric,
   def one_step(state: training.TrainState, data: PairData):
     key = jax.random.fold_in(base_key, state.step)
     first, second, label = sample_pairs(key, data, batch_size)
-    loss, grads = jax.value_and_grad(loss_fn)(
-        state.params, data.obs[first], data.obs[second], label)
+    obs_a, obs_b, label = mesh_lib.shard_rows(
+        (data.obs[first], data.obs[second], label), mesh)
+    loss, grads = jax.value_and_grad(loss_fn)(state.params, obs_a, obs_b,
+                                              label)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     state = state.replace(params=params, opt_state=opt_state,

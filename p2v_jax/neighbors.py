@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from p2v_jax import mesh as mesh_lib
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
 
@@ -203,12 +204,17 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
                      min_score: float = -np.inf, min_neighbors: int = 0,
                      fallback_radius: float = -np.inf, chunk_size: int = 128,
                      key_block: int = 256,
-                     progress: bool = False) -> dict[str, np.ndarray]:
+                     progress: bool = False,
+                     mesh=None) -> dict[str, np.ndarray]:
   """All-pairs neighbour search over the dataset.
 
   Args:
     forced: int32 [N, F] nodes each row must keep (e.g. prev/next frame), -1
       for none.
+    mesh: a `data` mesh (p2v_jax/mesh.py): each chunk's query rows are
+      split over its devices, keys and parameters replicated (memory
+      O(chunk_size / devices x N) per device); `chunk_size` must divide by
+      the device count. The same neighbours as on one device.
 
   Returns:
     dict of idx int32 [N, K], score float32 [N, K], valid bool [N, K] and
@@ -221,6 +227,12 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   query_features, key_features = features
   key_features, key_valid = pad_keys(key_features, key_block)
   features = (query_features, key_features)
+  if mesh is not None:
+    if chunk_size % mesh.devices.size:
+      raise ValueError(f"search_neighbors: chunk_size {chunk_size} does not "
+                       f"divide over {mesh.devices.size} devices")
+    params, features, key_valid = mesh_lib.replicate(
+        (params, features, key_valid), mesh)
   chunk_fn = make_chunk_search(metric, k, radius, key_block, min_score,
                                min_neighbors, fallback_radius)
   out_idx = np.empty((n, k), np.int32)
@@ -233,6 +245,8 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
     pad = chunk_size - len(rows)
     q = np.pad(rows, (0, pad))
     f = np.pad(forced[rows], ((0, pad), (0, 0)), constant_values=-1)
+    if mesh is not None:
+      q, f = jax.device_put((q, f), mesh_lib.rows(mesh))
     idx, score, valid = jax.device_get(
         chunk_fn(params, features, key_valid, q, f))
     m = len(rows)

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
+from p2v_jax import mesh as mesh_lib
 from p2v_jax import training
 from p2v_jax.graph import Graph
 from p2v_jax.nets import Network
@@ -105,14 +106,19 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation
 
 
 def embed_all(net: Network, params, obs: jax.Array,
-              chunk_size: int = 8192) -> jax.Array:
-  """Phi of every node, via `lax.map` over fixed chunks: [N, d]."""
+              chunk_size: int = 8192, mesh=None) -> jax.Array:
+  """Phi of every node, via `lax.map` over fixed chunks: [N, d]. With a
+  `mesh` (p2v_jax/mesh.py) each chunk's rows are split over its devices
+  (chunks padded to a multiple of the device count)."""
   n = obs.shape[0]
-  pad = (-n) % chunk_size if n > chunk_size else 0
   size = min(n, chunk_size)
+  if mesh is not None:
+    size = -(-size // mesh.devices.size) * mesh.devices.size
+  pad = (-n) % size
   padded = jnp.concatenate([obs, jnp.repeat(obs[:1], pad, axis=0)])
   blocks = padded.reshape(-1, size, *obs.shape[1:])
-  emb = jax.lax.map(lambda b: net.bind(params)(b), blocks)
+  emb = jax.lax.map(
+      lambda b: net.bind(params)(mesh_lib.shard_rows(b, mesh)), blocks)
   return emb.reshape(-1, emb.shape[-1])[:n]
 
 
@@ -168,8 +174,14 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                      rollout_horizon: int, epsilon: float,
                      her_fraction: float, target_tau: float,
                      steps_per_call: int, refresh_every: int, seed: int,
-                     huber_delta: float):
+                     huber_delta: float, mesh=None):
   """Returns jitted `chunk(state, obs [N,...], graph) -> (state, metrics)`.
+
+  With a `mesh` (p2v_jax/mesh.py; state, obs and graph replicated on it)
+  each step's batch and the target network's refresh are split over its
+  devices; the compiler averages the gradients. The batch
+  (`uniform_batch` + `rollout_agents` x `rollout_horizon`) must divide by
+  the device count.
 
   A call runs `steps_per_call` steps. The target network's embeddings of all
   N nodes are computed every `refresh_every` steps and reused in between
@@ -202,8 +214,10 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     g = jnp.concatenate([g_u, g_r])
     target = example_target(target_emb[graph.idx[x]], target_emb[g],
                             graph.cost[x], graph.mask[x], x == g)
+    obs_x, obs_g, target = mesh_lib.shard_rows((obs[x], obs[g], target),
+                                               mesh)
     (loss, residual), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-        state.params, obs[x], obs[g], target)
+        state.params, obs_x, obs_g, target)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     target_params = optax.incremental_update(params, state.target_params,
@@ -219,7 +233,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
 
   def refresh_period(state: training.TrainState, obs, graph: Graph):
     target_emb = jax.lax.stop_gradient(
-        embed_all(net, state.target_params, obs))
+        embed_all(net, state.target_params, obs, mesh=mesh))
     return jax.lax.scan(lambda s, _: one_step(s, obs, graph, target_emb),
                         state, None, length=refresh_every)
 
