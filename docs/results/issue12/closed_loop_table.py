@@ -21,9 +21,10 @@ def main(dirs):
       r = json.load(f)
     rows[os.path.basename(os.path.dirname(os.path.normpath(d)))].append(r)
   print("| config | closed-loop success (mean ± std) | per seed | episodes "
-        "| mean steps | lookahead | stall breaker | practice episodes "
+        "| mean steps | lookahead | stall breaker | revisit breaker "
+        "| controller max_offset | practice episodes "
         "| edges practice dropped | commit |")
-  print("|---|---|---|---|---|---|---|---|---|---|")
+  print("|---|---|---|---|---|---|---|---|---|---|---|---|")
   for name, rs in rows.items():
     v = np.array([r["success_rate"] for r in rs])
     print(f"| {name} | {v.mean():.3f} ± {v.std():.3f} | "
@@ -31,6 +32,8 @@ def main(dirs):
           f"{np.mean([r['mean_steps'] for r in rs]):.1f} | "
           f"{rs[0]['agent']['lookahead']} | "
           f"{rs[0]['agent'].get('break_stalls', False)} | "
+          f"{rs[0]['agent'].get('break_cycles', False)} | "
+          f"{rs[0]['config']['controller']['max_offset']} | "
           f"{rs[0].get('practice_episodes', 0)} | "
           f"{np.mean([r.get('pruned_edges', 0) for r in rs]):.0f} | "
           f"{','.join(sorted({r['commit'][:7] for r in rs}))}"

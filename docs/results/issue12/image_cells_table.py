@@ -18,8 +18,8 @@ def main(runs_dir, old_dir):
   print("| layout | seed | clean-v1 | held-out goals | feasible hops "
         "| feasible-only | closed loop | VAE, 4 800 steps | VAE, 1 200 steps "
         "(earlier Table 1) | VAE held-out recon NLL / pixel, 4 800 / 1 200 "
-        "| commit |")
-  print("|---|---|---|---|---|---|---|---|---|---|---|")
+        "| commit | closed loop evaluated at |")
+  print("|---|---|---|---|---|---|---|---|---|---|---|---|")
   for path in sorted(glob.glob(os.path.join(runs_dir, "*_image", "seed*",
                                             "results.json"))):
     with open(path) as f:
@@ -37,7 +37,16 @@ def main(runs_dir, old_dir):
           f"{r['baselines']['vae']:.3f} | {old['baselines']['vae']:.3f} | "
           f"{r['vae']['heldout']['recon_loss']:.4f} / "
           f"{old['vae']['heldout']['recon_loss']:.4f} | "
-          f"{r['commit'][:7]}{' (dirty)' if r['dirty'] else ''} |")
+          f"{r['commit'][:7]}{' (dirty)' if r['dirty'] else ''} | "
+          f"{_evaluated(r)} |")
+
+
+def _evaluated(r):
+  """The commit of a re-evaluated closed loop (else the run's own)."""
+  ev = r.get("closed_loop", {}).get("evaluated")
+  if ev is None:
+    return "the run"
+  return f"{ev['commit'][:7]}{' (dirty)' if ev.get('dirty') else ''}"
 
 
 if __name__ == "__main__":
