@@ -31,6 +31,7 @@ from p2v_jax import files
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm_lib
+from p2v_jax import mesh as mesh_lib
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
@@ -116,8 +117,9 @@ def learning_rate(peak: float, schedule: str, steps: int):
 
 
 def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
-                       writer: MetricWriter):
-  """Trains on 90 % of the trajectories; accuracy on the held-out rest."""
+                       writer: MetricWriter, mesh=None):
+  """Trains on 90 % of the trajectories (on `mesh`, p2v_jax/mesh.py, when
+  given); accuracy on the held-out rest."""
   c = config.local_metric
   train_ids, held_ids = pairs_lib.split_trajectories(
       train_ds, c.holdout_fraction, config.seed)
@@ -125,11 +127,12 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   metric, params = models.build_local_metric(config, train_ds.obs,
                                              config.seed)
   optimizer = optax.adam(c.learning_rate)
-  state = lm_lib.init_state(params, optimizer)
+  state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
                                   c.steps_per_call, config.seed,
-                                  unroll=train_ds.is_image)
-  data = lm_lib.PairData.from_tables(train_ds.obs, tables)
+                                  unroll=train_ds.is_image, mesh=mesh)
+  data = mesh_lib.replicate(
+      lm_lib.PairData.from_tables(train_ds.obs, tables), mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "local_metric"))
   state = run_resumable(
       stage="local_metric", state=state,
@@ -150,8 +153,8 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   return metric, state.params, accuracy
 
 
-def search_graph(config, metric, params,
-                 train_ds: TrajectoryDataset) -> dict[str, Any]:
+def search_graph(config, metric, params, train_ds: TrajectoryDataset,
+                 mesh=None) -> dict[str, Any]:
   """Neighbours of every node by `config.graph.search`: "all_pairs" (the
   paper's batched search) or "candidates" (the `num_candidates` nearest
   observations in L2, reranked by the local metric)."""
@@ -172,11 +175,11 @@ def search_graph(config, metric, params,
       radius=c.radius, min_score=c.min_score,
       min_neighbors=c.min_neighbors, fallback_radius=c.fallback_radius,
       chunk_size=c.chunk_size, key_block=c.key_block,
-      progress=not config.quiet)
+      progress=not config.quiet, mesh=mesh)
 
 
 def build_graph(config, metric, params, train_ds: TrajectoryDataset,
-                workdir: str) -> tuple[graph_lib.Graph, float]:
+                workdir: str, mesh=None) -> tuple[graph_lib.Graph, float]:
   """Neighbour search (`search_graph`), cached in workdir/graph.npz."""
   c = config.graph
   path = os.path.join(workdir, "graph.npz")
@@ -185,7 +188,7 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
     with np.load(path, allow_pickle=False) as f:
       idx, score, valid = f["idx"], f["score"], f["valid"]
   else:
-    out = search_graph(config, metric, params, train_ds)
+    out = search_graph(config, metric, params, train_ds, mesh)
     idx, score, valid, seconds = (out["idx"], out["score"], out["valid"],
                                   out["seconds"])
     if c.symmetrize:
@@ -197,21 +200,21 @@ def build_graph(config, metric, params, train_ds: TrajectoryDataset,
 
 
 def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
-                   workdir: str, writer: MetricWriter):
+                   workdir: str, writer: MetricWriter, mesh=None):
   """Value iteration on the graph; `inputs` [N, F] from models.phi_inputs."""
   c = config.plan2vec
   net, params = models.build_embedding(config, inputs, config.seed + 7)
   optimizer = optax.adam(learning_rate(c.learning_rate, c.lr_schedule,
                                        c.steps))
-  state = p2v_lib.init_state(params, optimizer)
+  state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
   chunk = p2v_lib.make_train_chunk(
       net, optimizer, uniform_batch=c.uniform_batch,
       rollout_agents=c.rollout_agents, rollout_horizon=c.rollout_horizon,
       epsilon=c.epsilon, her_fraction=c.her_fraction,
       target_tau=c.target_tau, steps_per_call=c.steps_per_call,
       refresh_every=c.refresh_every, seed=config.seed,
-      huber_delta=c.huber_delta)
-  obs = jnp.asarray(inputs)
+      huber_delta=c.huber_delta, mesh=mesh)
+  obs, graph = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
   state = run_resumable(
       stage="plan2vec", state=state,
@@ -275,16 +278,19 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   partial = {"timings_s": timings}
   if stop_after == "data":
     return partial
+  mesh = mesh_lib.data_mesh(config.get("devices", 0))
+  if mesh.devices.size == 1:
+    mesh = None  # one device: exactly the single-device path
   metric, lm_params, accuracy = timed(
       "local_metric", lambda: train_local_metric(config, train_ds, workdir,
-                                                 writer))
+                                                 writer, mesh))
   log(f"[local_metric] held-out accuracy {accuracy}")
   partial["local_metric"] = accuracy
   if stop_after == "local_metric":
     return partial
   graph, search_seconds = timed(
       "graph", lambda: build_graph(config, metric, lm_params, train_ds,
-                                   workdir))
+                                   workdir, mesh))
   graph_stats = graph_lib.summary(graph, train_ds.traj_id)
   graph_stats["search_seconds"] = search_seconds
   log(f"[graph] {graph_stats}")
@@ -294,7 +300,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   inputs = models.phi_inputs(config, metric, lm_params, train_ds.obs)
   net, params = timed(
       "plan2vec", lambda: train_plan2vec(config, inputs, graph, workdir,
-                                         writer))
+                                         writer, mesh))
   if stop_after == "plan2vec":
     return partial
   baselines = timed("baselines", lambda: registry.fit_all(
@@ -317,6 +323,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
                                              workdir, writer))
     log(f"[closed_loop] {results['closed_loop']}")
   results.update(files.provenance(config))  # commit, dirty, config, versions
+  results.update(mesh_lib.describe(mesh))  # devices, processes
   results.update(graph=graph_stats, local_metric=accuracy,
                  compile=compile_stats.summary(),
                  timings_s=dict(timings, total=round(sum(timings.values()),

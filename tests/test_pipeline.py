@@ -101,6 +101,7 @@ def test_smoke_run_writes_the_workdir_contract(smoke_run):
   assert 0.0 <= low <= loop["success_rate"] <= high <= 1.0
   assert 0 <= loop["mean_steps"] <= 60
   assert "eval_closed_loop" in results["timings_s"]
+  assert results["devices"] == 1 and results["processes"] == 1
   assert 0.0 <= results["feasible_success_rate"] <= results["success_rate"]
   assert 0.0 <= results["feasible_hop_fraction"] <= 1.0
   config = tiny_config(**SHORT, **CLOSED_LOOP)

@@ -33,6 +33,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # JAX's persistent compilation cache: a folder, "off", or "" for
   # $P2V_COMPILE_CACHE or else <user cache dir>/p2v_jax/jax_cache
   c.compile_cache = ""
+  # devices in the 1-D data mesh the local metric, the neighbour search and
+  # Plan2Vec run on (0: all; p2v_jax/mesh.py); results.json records it
+  c.devices = 0
 
   c.data = ml_collections.ConfigDict()
   c.data.n_rollouts = 1000

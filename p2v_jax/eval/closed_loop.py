@@ -313,10 +313,11 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
               seed=int(e.closed_loop_seed))
 
 
-# settings closed-loop-v1 reads that leave the trained stages unchanged
+# settings closed-loop-v1 reads that leave the trained stages unchanged,
+# and the mesh size (a run resumes, or is re-evaluated, on other devices)
 TEST_TIME = ("agent", "controller", "quiet", "figures",
              "eval.closed_loop_episodes", "eval.closed_loop_steps",
-             "eval.closed_loop_seed")
+             "eval.closed_loop_seed", "devices")
 
 
 def evaluate_workdir(config, workdir: str,
