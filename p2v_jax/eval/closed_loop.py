@@ -182,7 +182,8 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     starts, goals: float [B, 2] positions (ground truth, placed by the env).
     action_set: float [K, 2] the env's discrete actions.
     break_stalls: discrete actions through `StallBreaker` (else always the
-      nearest in direction); break_cycles: its two-step cycles too.
+      nearest in direction); break_cycles: with break_stalls, rank by
+      earlier visits of the observation (`StallBreaker` cycles).
 
   Returns:
     success bool [B], steps int [B] (env steps taken).
