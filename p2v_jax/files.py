@@ -5,7 +5,8 @@ Every file the library writes goes through `atomic_write`: it is written
 under a unique temporary name in the destination folder and renamed into
 place, so a reader never sees half a file, a crash leaves the previous
 version, and two jobs writing the same path cannot collide on a shared
-temporary name.
+temporary name. In a multi-process run only process 0 writes
+(p2v_jax/distributed.py); the other processes' writes are dropped.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import tempfile
 from typing import Any, IO
 
 import numpy as np
+
+from p2v_jax import distributed
 
 COMPILE_CACHE_ENV = "P2V_COMPILE_CACHE"
 
@@ -34,6 +37,12 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
   if mode not in ("w", "wb"):
     raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")
   path = os.fspath(path)
+  if not distributed.is_writer():
+    # a multi-process run: process 0 writes; the others' copies go to an
+    # unnamed temporary file (seekable, as zip writers need) and are dropped
+    with tempfile.TemporaryFile(mode + "+") as f:
+      yield f
+    return
   folder = os.path.dirname(os.path.abspath(path))
   os.makedirs(folder, exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=folder,

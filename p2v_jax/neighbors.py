@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from p2v_jax import distributed
 from p2v_jax import mesh as mesh_lib
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
@@ -247,13 +248,15 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
     f = np.pad(forced[rows], ((0, pad), (0, 0)), constant_values=-1)
     if mesh is not None:
       q, f = jax.device_put((q, f), mesh_lib.rows(mesh))
-    idx, score, valid = jax.device_get(
+    # rows on other processes' devices are gathered: every process gets
+    # the whole graph
+    idx, score, valid = distributed.to_host(
         chunk_fn(params, features, key_valid, q, f))
     m = len(rows)
     out_idx[rows], out_score[rows], out_valid[rows] = (
         idx[:m], score[:m], valid[:m])
     now = time.perf_counter()
-    if progress and now - last_print > 5.0:
+    if progress and distributed.is_writer() and now - last_print > 5.0:
       last_print = now
       print(f"[neighbors] {rows[-1] + 1}/{n} rows, "
             f"{(rows[-1] + 1) * n / (now - start) / 1e6:.2f} M pairs/s",

@@ -31,6 +31,7 @@ from p2v_jax import files
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm_lib
+from p2v_jax import distributed
 from p2v_jax import mesh as mesh_lib
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
@@ -263,6 +264,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   timings = {}
 
   def timed(name, fn):
+    distributed.barrier(name)  # every process sees the same files
     start = time.perf_counter()
     out = fn()
     timings[name] = round(time.perf_counter() - start, 3)
