@@ -7,10 +7,14 @@ r"""Times each stage of the pipeline and writes the entries as a JSON list.
   python -m experiments.benchmark --config=experiments/configs/benchmark.py \
       --config.only=matmul_f32,graph_build --config.graph_n=100000 \
       --out=FILE.json
+  python -m experiments.benchmark --config=experiments/configs/benchmark.py \
+      --config.only=knn_embedding --config.knn_n=100000 --out=FILE.json
 
 The config's fields are the settings (experiments/configs/benchmark.py);
 `only` runs just the entries it names (matmul_f32, graph_build,
-planning_cost). p2v_jax/paper/timing_suite.py runs them.
+knn_embedding, planning_cost). p2v_jax/paper/timing_suite.py runs them;
+knn_embedding times faiss-cpu too when it is installed (pip install -e
+".[bench]").
 """
 
 import os

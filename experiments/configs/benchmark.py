@@ -4,10 +4,13 @@
   --config=experiments/configs/benchmark.py:smoke --config.n=500
   --config=experiments/configs/benchmark.py --config.only=graph_build \
       --config.graph_n=100000
+  --config=experiments/configs/benchmark.py --config.only=knn_embedding \
+      --config.knn_n=1000000 --config.knn_queries=100000
 
 `only` names entries to run alone, without the dataset of the others:
-matmul_f32, graph_build, planning_cost (comma-separated, in that order of
-the list given). p2v_jax/paper/timing_suite.py reads this config.
+matmul_f32, graph_build, knn_embedding, planning_cost (comma-separated, in
+that order of the list given). p2v_jax/paper/timing_suite.py reads this
+config.
 """
 
 import ml_collections
@@ -58,6 +61,24 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c.graph_n = 0  # nodes of graph_build (0: n)
   c.graph_candidates = 64  # the planning-cost sweep's candidates per node
 
+  # knn_embedding (p2v_jax/paper/knn_timings.py): the exact kNN of knn_n
+  # Gaussian-mixture points against faiss-cpu (the `bench` extra; null
+  # faiss fields without it). knn_queries > 0: that many query rows drawn
+  # at random (all knn_n rows stay keys); 0: every row.
+  c.knn_n = 100_000
+  c.knn_dim = 64
+  c.knn_k = 32
+  c.knn_queries = 0
+  c.knn_clusters = 1000  # mixture components
+  c.knn_chunk = 1024  # query rows per jitted call (p2v_jax.knn.all_knn)
+  c.knn_block = 2048  # keys per matrix product
+  c.knn_segment = 64  # blocks per running top-k merge of group minima
+  c.knn_group = 16  # keys per group of the first stage
+  c.knn_slack = 8  # groups re-ranked beyond k + 1 (float near-ties)
+  c.knn_hnsw_m = 32  # faiss IndexHNSWFlat(d, M)
+  c.knn_hnsw_ef_construction = 40  # faiss's default
+  c.knn_hnsw_ef_search = 64  # >= k + 1; recall ~0.996 at 100 000 points
+
   # planning_cost (only when named in `only`): planning_cost.measure on a
   # graph of cost_rollouts x 10 frames, with the local metric and Phi of a
   # finished run of cost_config (trained first if cost_run_dir has none).
@@ -80,4 +101,5 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
     c.cost_rollouts = 30
     c.cost_queries = 5
     c.cost_timing_queries = 20
+    c.knn_n = 2000
   return c

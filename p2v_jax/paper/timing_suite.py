@@ -2,13 +2,15 @@
 
 Entry names are a stable contract: REQUIRED_NAMES (stage_timings), then
 GRAPH_NAMES (graph_timings: `graph_build`, the host graph build on
-synthetic candidates), then, given an image dataset, IMAGE_NAMES
-(image_timings), then `pipeline_state` given a pipeline to run. Each entry
-holds `name`, `device` and `repeats` and its own timings (seconds, rates,
-FLOP counts). `config.only` runs some entries alone, without the data of
-the others: the keys of STANDALONE, and `planning_cost` (graph_timings:
-planning_cost.measure on one 100 000-node graph, training its source run
-first where config.cost_run_dir holds none).
+synthetic candidates; knn_timings: `knn_embedding`, the exact kNN of
+knn_n embedding points, timed against faiss-cpu in the same run), then,
+given an image dataset, IMAGE_NAMES (image_timings), then `pipeline_state`
+given a pipeline to run. Each entry holds `name`, `device` and `repeats`
+and its own timings (seconds, rates, FLOP counts). `config.only` runs some
+entries alone, without the data of the others: the keys of STANDALONE
+(matmul_f32, graph_build, knn_embedding), and `planning_cost`
+(graph_timings: planning_cost.measure on one 100 000-node graph, training
+its source run first where config.cost_run_dir holds none).
 
 The config is experiments/configs/benchmark.py's. Data come from
 p2v_jax.data.sources (data_gen, imported only when data are generated);
@@ -30,6 +32,7 @@ from p2v_jax import pipeline
 from p2v_jax.data import sources
 from p2v_jax.paper import graph_timings
 from p2v_jax.paper import image_timings
+from p2v_jax.paper import knn_timings
 from p2v_jax.paper import stage_timings as stages
 
 Entry = dict[str, Any]
@@ -38,13 +41,14 @@ Log = Callable[[str], None]
 REQUIRED_NAMES = ("matmul_f32", "local_metric_train_step_state",
                   "local_metric_allpairs_state", "plan2vec_update_state",
                   "greedy_plan_query", "dijkstra_query_scipy")
-GRAPH_NAMES = ("graph_build",)
+GRAPH_NAMES = ("graph_build", "knn_embedding")
 IMAGE_NAMES = image_timings.IMAGE_NAMES
 
 STANDALONE = {
     "matmul_f32": lambda s: stages.bench_matmul(
         s.matmul_size, max(s.repeats, s.matmul_min_repeats), s.seed),
-    "graph_build": graph_timings.bench_graph_build_settings}
+    "graph_build": graph_timings.bench_graph_build_settings,
+    "knn_embedding": knn_timings.bench_knn_embedding}
 
 
 def _plain(value: Any) -> Any:
@@ -87,6 +91,8 @@ def run_only(settings: Any, names: list[str], log: Log | None = None,
     if name == "planning_cost":
       record(graph_timings.bench_planning_cost(settings, get_nav_config,
                                                log or (lambda _: None)))
+    elif name == "knn_embedding":  # long at 1M points: progress lines
+      record(knn_timings.bench_knn_embedding(settings, log))
     else:
       record(STANDALONE[name](settings))
   return entries
@@ -135,6 +141,7 @@ def run_all(settings: Any, dataset: Any, log: Log | None = None,
   for entry in stages.bench_greedy_and_dijkstra(ctx):
     record(entry)
   record(STANDALONE["graph_build"](settings))
+  record(knn_timings.bench_knn_embedding(settings, log, ceiling))
   if image_dataset is not None:
     for entry in image_timings.image_entries(settings, image_dataset,
                                              image_config, render_timing):
@@ -204,7 +211,10 @@ def format_table(entries: list[Entry]) -> str:
     rate = next((f"{e[k]:.4g} {k[:-6]}/s" for k in _HEADLINE[1:] if k in e),
                 "-")
     extra = ""
-    if "fraction_of_matmul" in e:
+    if e.get("faiss_exact_seconds") is not None:
+      extra = (f"recall={e['recall']:.4f}, x{e['ratio_vs_faiss_exact']:.3g} "
+               f"faiss exact, x{e['ratio_vs_faiss_hnsw']:.3g} faiss HNSW")
+    elif "fraction_of_matmul" in e:
       extra = f"fraction_of_matmul={e['fraction_of_matmul']:.3f}"
     elif "greedy_speedup_vs_dijkstra" in e:
       extra = f"speedup_vs_dijkstra={e['greedy_speedup_vs_dijkstra']:.3g}"
