@@ -4,8 +4,9 @@
 dynamics (one step = FRAME_SKIP physics steps from rest, about 0.025 per
 axis), the 8 discrete actions of data_gen.navigation.ACTION_SET and the same
 success test (true distance to the goal below SUCCESS_RADIUS = 0.04).
-Importing this module registers, for the shipped layouts open_room, table
-and c_maze (CamelCase in the id: OpenRoom, Table, CMaze):
+Importing this module registers, for the shipped layouts open_room, table,
+c_maze and four_rooms (CamelCase in the id: OpenRoom, Table, CMaze,
+FourRooms):
 
   p2v_jax/Nav-<Layout>-v0       obs: agent (x, y), float32 (2,)
   p2v_jax/NavImage-<Layout>-v0  obs: grey top-down frame, uint8 (S, S), S = 64
@@ -58,7 +59,7 @@ from data_gen import navigation
 NAMESPACE = "p2v_jax"
 # Shipped layout name -> its CamelCase name in the env ids.
 LAYOUT_ID_NAMES = {"open_room": "OpenRoom", "table": "Table",
-                   "c_maze": "CMaze"}
+                   "c_maze": "CMaze", "four_rooms": "FourRooms"}
 OBS_TYPES = ("state", "image")
 DEFAULT_MAX_EPISODE_STEPS = 200
 DEFAULT_STEP_REWARD = -1.0

@@ -7,8 +7,9 @@ Each stage runs once per mesh size (p2v_jax/mesh.py; one process, the
 first D devices) from the same seed and the same inputs: the state local
 metric trained on c_maze rollouts; the batched neighbour search with the
 first mesh's trained metric; Plan2Vec value iteration on the first mesh's
-graph. Prints (and with --out writes) per mesh size the chunk losses of
-both trainings and a hash of the neighbour lists, the largest relative
+graph; the VAE baseline trained on the same states. Prints (and with
+--out writes) per mesh size the chunk losses of
+the trainings and a hash of the neighbour lists, the largest relative
 loss difference against the first mesh size, whether the lists are
 identical, and, end to end, how many neighbour slots differ when each mesh
 searches with its own trained metric (gradients averaged in another order
@@ -102,6 +103,26 @@ def train_phi(mesh, config, inputs, graph, steps):
   return losses
 
 
+def train_vae(mesh, ds, steps):
+  """The VAE baseline's per-chunk training losses on `mesh` (states)."""
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax.baselines import vae
+  losses = []
+
+  class Rows:  # the MetricWriter interface train_vae calls
+    def write(self, stage, step, **metrics):
+      del stage, step
+      losses.append(float(metrics["vae/loss"]))
+      return metrics
+
+    def truncate(self, *args):
+      del args
+
+  vae.train_vae(ds.obs, steps=steps, steps_per_call=50, seed=0,
+                writer=Rows(), mesh=mesh)
+  return losses
+
+
 def _sha(idx):
   return hashlib.sha256(np.ascontiguousarray(idx).tobytes()).hexdigest()
 
@@ -141,16 +162,18 @@ def main(argv):
                                    config.graph.cost_offset)
   inputs = models.phi_inputs(config, metric, params, ds.obs)
   phi = [train_phi(m, config, inputs, graph, _STEPS.value) for m in meshes]
+  vaes = [train_vae(m, ds, _STEPS.value) for m in meshes]
   # end to end: the search with each mesh's own trained metric
   own = [search(m, ds, config, metric, t[1])["idx"]
          for m, t in zip(meshes, trained)]
-  rows = [dict(devices=size, local_metric=t[2], plan2vec=p,
+  rows = [dict(devices=size, local_metric=t[2], plan2vec=p, vae=v,
                neighbors_sha256=_sha(f["idx"]),
                own_metric_neighbors_differ=float(np.mean(o != own[0])))
-          for size, t, p, f, o in zip(sizes, trained, phi, found, own)]
+          for size, t, p, v, f, o in zip(sizes, trained, phi, vaes, found,
+                                         own)]
   base = rows[0]
   worst = {k: max(_relative(r[k], base[k]) for r in rows)
-           for k in ("local_metric", "plan2vec")}
+           for k in ("local_metric", "plan2vec", "vae")}
   same = all(r["neighbors_sha256"] == base["neighbors_sha256"] for r in rows)
   param_diff = max(
       float(np.max(np.abs(a - b))) for t in trained[1:]

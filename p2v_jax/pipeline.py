@@ -308,7 +308,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   baselines = timed("baselines", lambda: registry.fit_all(
       config.eval.baselines, config=config, dataset=ds,
       train_dataset=train_ds, metric=metric, lm_params=lm_params,
-      workdir=workdir))
+      workdir=workdir, mesh=mesh))
   results = timed("eval", lambda: evaluation.evaluate_run(
       config, ds, graph, net, params, inputs, workdir, baselines))
   if config.eval.heldout:

@@ -15,7 +15,7 @@ from data_gen import render
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHIPPED = ("open_room", "table", "c_maze")
+SHIPPED = ("open_room", "table", "c_maze", "four_rooms")
 N_ROLLOUTS = 50
 ROLLOUT_LEN = 10
 

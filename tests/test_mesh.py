@@ -35,6 +35,7 @@ def test_four_devices_match_one(tmp_path):
   report = json.loads(out.read_text())
   assert [r["devices"] for r in report["rows"]] == [1, 4]
   assert report["max_relative_loss_difference"]["local_metric"] <= 1e-5
+  assert report["max_relative_loss_difference"]["vae"] <= 1e-5
   assert report["identical_neighbors"]
   one, four = (r["plan2vec"] for r in report["rows"])
   assert abs(four[0] - one[0]) <= 1e-5 * abs(one[0])  # the first chunk

@@ -10,9 +10,9 @@ from data_gen import nav_gym
 from data_gen import navigation
 
 STATE_IDS = ["p2v_jax/Nav-OpenRoom-v0", "p2v_jax/Nav-Table-v0",
-             "p2v_jax/Nav-CMaze-v0"]
+             "p2v_jax/Nav-CMaze-v0", "p2v_jax/Nav-FourRooms-v0"]
 IMAGE_IDS = ["p2v_jax/NavImage-OpenRoom-v0", "p2v_jax/NavImage-Table-v0",
-             "p2v_jax/NavImage-CMaze-v0"]
+             "p2v_jax/NavImage-CMaze-v0", "p2v_jax/NavImage-FourRooms-v0"]
 # ACTION_SET row of (+0.5, 0): east.
 EAST = int(np.flatnonzero(np.all(navigation.ACTION_SET == (0.5, 0.0),
                                  axis=1))[0])

@@ -23,6 +23,8 @@ class FitInputs:
       None) unless the baseline's registry entry says it uses ground truth.
     metric, lm_params: the run's trained local metric.
     workdir: the run's folder, for caches and figures.
+    mesh: the run's data mesh (p2v_jax/mesh.py) for baselines that train
+      a network data-parallel, or None (one device).
   """
 
   config: ml_collections.ConfigDict
@@ -30,6 +32,7 @@ class FitInputs:
   metric: LocalMetric
   lm_params: Any
   workdir: str
+  mesh: Any = None
 
 
 @dataclasses.dataclass(frozen=True)

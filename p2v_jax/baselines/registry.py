@@ -42,7 +42,7 @@ BASELINES: dict[str, Entry] = {
 def fit_all(names: Sequence[str], *, config: ml_collections.ConfigDict,
             dataset: TrajectoryDataset, train_dataset: TrajectoryDataset,
             metric: LocalMetric, lm_params: Any,
-            workdir: str) -> dict[str, Fitted]:
+            workdir: str, mesh: Any = None) -> dict[str, Fitted]:
   """Fits the named baselines, in order.
 
   Args:
@@ -51,6 +51,7 @@ def fit_all(names: Sequence[str], *, config: ml_collections.ConfigDict,
       use it; `train_dataset` (the same without it) goes to the rest.
     metric, lm_params: the run's trained local metric.
     workdir: where baselines keep caches and figures.
+    mesh: the data mesh networks train on (None: one device).
 
   Returns:
     name -> Fitted, in the order of `names`.
@@ -65,5 +66,5 @@ def fit_all(names: Sequence[str], *, config: ml_collections.ConfigDict,
     fitted[name] = entry.fit(FitInputs(
         config=config,
         dataset=dataset if entry.uses_ground_truth else train_dataset,
-        metric=metric, lm_params=lm_params, workdir=workdir))
+        metric=metric, lm_params=lm_params, workdir=workdir, mesh=mesh))
   return fitted

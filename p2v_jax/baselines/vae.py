@@ -22,7 +22,9 @@ import numpy as np
 import optax
 from flax import nnx
 
+from p2v_jax import distributed
 from p2v_jax import files
+from p2v_jax import mesh as mesh_lib
 from p2v_jax import nets
 from p2v_jax import planning
 from p2v_jax import training
@@ -36,9 +38,13 @@ METRIC_KEYS = ("recon_loss", "kl", "elbo")
 
 def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                      *, batch_size: int, steps_per_call: int, beta: float,
-                     kl_warmup_steps: int, unroll: bool, seed: int):
+                     kl_warmup_steps: int, unroll: bool, seed: int,
+                     mesh=None):
   """Returns jitted `chunk(state, constants, obs, train_idx)
   -> (state, metrics)`, state (a training.TrainState) donated.
+
+  With a `mesh` (p2v_jax/mesh.py; state, constants, obs and train_idx
+  replicated on it) each step's batch is split over its devices.
 
   Step s draws its batch and its reparameterisation noise from
   `fold_in(key(seed), s)`, so results do not depend on the chunking.
@@ -64,8 +70,9 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
     idx = jax.random.choice(k_batch, train_idx, (batch_size,))
     beta_t = beta * jnp.minimum(
         1.0, (state.step + 1).astype(jnp.float32) / max(kl_warmup_steps, 1))
+    batch = mesh_lib.shard_rows(obs[idx], mesh)
     (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-        state.params, constants, obs[idx], k_noise, beta_t)
+        state.params, constants, batch, k_noise, beta_t)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     state = state.replace(params=optax.apply_updates(state.params, updates),
                           opt_state=opt_state, step=state.step + 1)
@@ -211,8 +218,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
               likelihood: str | None = None, obs_std: float | None = None,
               kl_warmup_steps: int | None = None,
               holdout_fraction: float = 0.1, eval_chunk: int = 512,
-              writer: MetricWriter | None = None, quiet: bool = True
-              ) -> VaeResult:
+              writer: MetricWriter | None = None, quiet: bool = True,
+              mesh=None) -> VaeResult:
   """Trains a VAE on `obs` alone (no positions, no trajectories).
 
   Args:
@@ -239,6 +246,9 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
     writer: gets a row {'vae/loss', 'vae/recon_loss', 'vae/kl'} (training
       means) after every chunk, stage 'vae'.
     quiet: no progress lines on stderr.
+    mesh: a data mesh (p2v_jax/mesh.py): batches split over its devices,
+      parameters and optimiser state replicated (batch_size must divide by
+      its size); None: one device.
 
   Returns:
     A VaeResult. Raises FloatingPointError on a non-finite training loss
@@ -281,8 +291,12 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   chunk = make_train_chunk(net, optimizer, batch_size=batch_size,
                            steps_per_call=steps_per_call, beta=beta,
                            kl_warmup_steps=kl_warmup_steps, unroll=image,
-                           seed=seed)
-  obs_dev, idx_dev = jnp.asarray(obs), jnp.asarray(train_idx)
+                           seed=seed, mesh=mesh)
+  if mesh is not None and batch_size % mesh.devices.size:
+    raise ValueError(f"train_vae: batch_size {batch_size} does not divide "
+                     f"over {mesh.devices.size} devices")
+  state, constants, obs_dev, idx_dev = mesh_lib.replicate(
+      (state, constants, jnp.asarray(obs), jnp.asarray(train_idx)), mesh)
   start = time.perf_counter()
   # compiled ahead, so that steps_per_s counts steps only
   compiled = chunk.lower(state, constants, obs_dev, idx_dev).compile()
@@ -294,7 +308,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       writer=writer, quiet=quiet)
   jax.block_until_ready(state.params)
   end = time.perf_counter()
-  params = state.params
+  params = distributed.to_host(state.params) if mesh is not None else (
+      state.params)
   metrics = _evaluate((params, constants), obs, holdout_idx, eval_chunk,
                       eval_fn)
   return VaeResult(
@@ -367,8 +382,8 @@ def _as_obs(result: VaeResult, obs: np.ndarray) -> np.ndarray:
   return obs
 
 
-def vae_embedding(config, ds: TrajectoryDataset,
-                  workdir: str) -> tuple[np.ndarray, dict[str, Any]]:
+def vae_embedding(config, ds: TrajectoryDataset, workdir: str,
+                  mesh=None) -> tuple[np.ndarray, dict[str, Any]]:
   """The VAE baseline's latent means of every node, trained on `obs` only.
 
   Cached in workdir (vae_embedding.npy, vae.json) so a resumed run does not
@@ -385,7 +400,7 @@ def vae_embedding(config, ds: TrajectoryDataset,
       return np.load(emb_path), json.load(f)
   c = config.eval
   result = train_vae(ds.obs, latent=c.vae_latent, steps=c.vae_steps or None,
-                     seed=config.seed)
+                     seed=config.seed, mesh=mesh)
   emb = encode_all(result, ds.obs)
   info = {"latent": c.vae_latent, "steps": result.steps,
           "train_seconds": round(result.train_time_s, 1),
@@ -407,7 +422,8 @@ def vae_embedding(config, ds: TrajectoryDataset,
 def fit(inputs: base.FitInputs) -> base.Fitted:
   """The registry's `vae` baseline: greedy on L2 between encoder means;
   results.json gains `vae` (vae.json: steps, held-out ELBO terms)."""
-  emb, info = vae_embedding(inputs.config, inputs.dataset, inputs.workdir)
+  emb, info = vae_embedding(inputs.config, inputs.dataset, inputs.workdir,
+                            inputs.mesh)
   return base.Fitted(
       note="greedy on L2 in a VAE's latent space (encoder mean), trained "
            "on the same observations", goal_cost=planning.embedding_cost,
