@@ -127,11 +127,13 @@ def test_benchmark_entry_through_run_only():
   assert (entry["n"], entry["d"], entry["k"], entry["queries"]) == (
       600, 16, 32, 600)
   assert entry["seconds"] > 0 and entry["recall"] == 1.0
+  assert entry["cpu_seconds"] > 0 and len(entry["load_average"]) == 2
   assert 0 < entry["fraction_of_matmul"] and entry["compile_s"] >= 0
   if HAS_FAISS:
     assert entry["recall_reference"] == "faiss IndexFlatL2"
     for key in ("faiss_exact_seconds", "faiss_hnsw_build_seconds",
-                "faiss_hnsw_search_seconds"):
+                "faiss_hnsw_search_seconds", "faiss_exact_cpu_seconds",
+                "cpu_ratio_vs_faiss_exact"):
       assert isinstance(entry[key], float) and entry[key] > 0, key
     assert entry["faiss_hnsw_seconds"] == pytest.approx(
         entry["faiss_hnsw_build_seconds"] + entry["faiss_hnsw_search_seconds"])

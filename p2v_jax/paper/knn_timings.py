@@ -20,6 +20,12 @@ our own, so 1.0 by construction; `recall_reference` says which). faiss is
 an optional extra (`pip install -e ".[bench]"`): without it the faiss
 fields are None (JSON null) and a log line says so. The stable keys are
 `n`, `seconds`, `recall`, `faiss_exact_seconds`, `faiss_hnsw_seconds`.
+
+Every piece also records its process CPU seconds (`*cpu_seconds`, all
+threads): where another process shares the cores, wall times swing with
+its load while CPU seconds mostly do not, so `cpu_ratio_vs_faiss_exact`
+is the steadier comparison; `load_average` (1 min, at the start and the
+end) says how busy the machine was.
 """
 
 from __future__ import annotations
@@ -66,12 +72,22 @@ def recall(found: np.ndarray, exact: np.ndarray) -> float:
                / found.shape[1])
 
 
+class _Clock:
+  """Wall and process CPU seconds since it was made."""
+
+  def __init__(self):
+    self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+  def read(self) -> tuple[float, float]:
+    return (time.perf_counter() - self.wall, time.process_time() - self.cpu)
+
+
 def _faiss_search(index: Any, x: np.ndarray, rows: np.ndarray, k: int
-                  ) -> tuple[np.ndarray, float]:
-  """(neighbours [Q, k] without self, search seconds)."""
-  start = time.perf_counter()
+                  ) -> tuple[np.ndarray, float, float]:
+  """(neighbours [Q, k] without self, search wall and CPU seconds)."""
+  clock = _Clock()
   _, found = index.search(x[rows], k + 1)
-  return drop_self(found, rows), time.perf_counter() - start
+  return drop_self(found, rows), *clock.read()
 
 
 def bench_knn_embedding(settings: Any, log: Log | None = None,
@@ -89,6 +105,7 @@ def bench_knn_embedding(settings: Any, log: Log | None = None,
   """
   s = settings
   log = log or (lambda _: None)
+  load_start = os.getloadavg()[0]
   n, dim, k = s.knn_n, s.knn_dim, s.knn_k
   x = mixture_points(n, dim, s.knn_clusters, s.seed)
   rows = np.arange(n)
@@ -106,9 +123,9 @@ def bench_knn_embedding(settings: Any, log: Log | None = None,
   start = time.perf_counter()
   knn.all_knn(x, k, queries=rows[:shape["chunk"]], **kw)  # compiles
   first_call_s = time.perf_counter() - start
-  start = time.perf_counter()
+  clock = _Clock()
   ours, _ = knn.all_knn(x, k, queries=rows, log=log, **kw)
-  seconds = time.perf_counter() - start
+  seconds, cpu_seconds = clock.read()
   calls = -(-q // shape["chunk"])
   compile_s = max(first_call_s - seconds / calls, 0.0)
   log(f"[knn_embedding] ours: {seconds:.1f} s (first call {first_call_s:.1f}"
@@ -116,10 +133,11 @@ def bench_knn_embedding(settings: Any, log: Log | None = None,
 
   faiss_fields: Entry = dict(
       faiss_version=None, faiss_threads=None, faiss_exact_seconds=None,
-      faiss_exact_search_seconds=None, faiss_hnsw_seconds=None,
-      faiss_hnsw_build_seconds=None, faiss_hnsw_search_seconds=None,
+      faiss_exact_search_seconds=None, faiss_exact_cpu_seconds=None,
+      faiss_hnsw_seconds=None, faiss_hnsw_build_seconds=None,
+      faiss_hnsw_search_seconds=None, faiss_hnsw_cpu_seconds=None,
       faiss_hnsw_recall=None, ratio_vs_faiss_exact=None,
-      ratio_vs_faiss_hnsw=None)
+      cpu_ratio_vs_faiss_exact=None, ratio_vs_faiss_hnsw=None)
   exact = ours
   reference = "ours (faiss not installed)"
   if importlib.util.find_spec("faiss") is None:
@@ -130,32 +148,36 @@ def bench_knn_embedding(settings: Any, log: Log | None = None,
     import faiss  # pylint: disable=import-outside-toplevel
     threads = len(os.sched_getaffinity(0))
     faiss.omp_set_num_threads(threads)
-    start = time.perf_counter()
+    clock = _Clock()
     flat = faiss.IndexFlatL2(dim)
     flat.add(x)
-    exact, search_s = _faiss_search(flat, x, rows, k)
-    exact_s = time.perf_counter() - start
+    exact, search_s, _ = _faiss_search(flat, x, rows, k)
+    exact_s, exact_cpu_s = clock.read()
     del flat
     reference = "faiss IndexFlatL2"
     log(f"[knn_embedding] faiss exact: {exact_s:.1f} s; building HNSW ...")
-    start = time.perf_counter()
+    clock = _Clock()
     hnsw = faiss.IndexHNSWFlat(dim, s.knn_hnsw_m)
     hnsw.hnsw.efConstruction = s.knn_hnsw_ef_construction
     hnsw.add(x)
-    build_s = time.perf_counter() - start
+    build_s, build_cpu_s = clock.read()
     hnsw.hnsw.efSearch = s.knn_hnsw_ef_search
-    approx, hnsw_search_s = _faiss_search(hnsw, x, rows, k)
+    approx, hnsw_search_s, hnsw_search_cpu_s = _faiss_search(hnsw, x, rows,
+                                                             k)
     del hnsw
     log(f"[knn_embedding] faiss HNSW: build {build_s:.1f} s, search "
         f"{hnsw_search_s:.1f} s")
     faiss_fields.update(
         faiss_version=faiss.__version__, faiss_threads=threads,
         faiss_exact_seconds=exact_s, faiss_exact_search_seconds=search_s,
+        faiss_exact_cpu_seconds=exact_cpu_s,
         faiss_hnsw_seconds=build_s + hnsw_search_s,
         faiss_hnsw_build_seconds=build_s,
         faiss_hnsw_search_seconds=hnsw_search_s,
+        faiss_hnsw_cpu_seconds=build_cpu_s + hnsw_search_cpu_s,
         faiss_hnsw_recall=recall(approx, exact),
         ratio_vs_faiss_exact=seconds / exact_s,
+        cpu_ratio_vs_faiss_exact=cpu_seconds / exact_cpu_s,
         ratio_vs_faiss_hnsw=seconds / (build_s + hnsw_search_s))
 
   if ceiling_gflops is None:
@@ -165,13 +187,15 @@ def bench_knn_embedding(settings: Any, log: Log | None = None,
   gflops = 2.0 * dim * q * n / seconds / 1e9
   return dict(
       name="knn_embedding", n=n, d=dim, k=k, queries=q,
-      seconds=seconds, queries_per_s=q / seconds, compile_s=compile_s,
+      seconds=seconds, cpu_seconds=cpu_seconds, queries_per_s=q / seconds,
+      compile_s=compile_s,
       first_call_s=first_call_s, recall=recall(ours, exact),
       recall_reference=reference, **faiss_fields,
       hnsw_m=s.knn_hnsw_m, hnsw_ef_construction=s.knn_hnsw_ef_construction,
       hnsw_ef_search=s.knn_hnsw_ef_search, achieved_gflops=gflops,
       fraction_of_matmul=gflops / ceiling_gflops, **kw,
       layout=shape, clusters=s.knn_clusters,
+      load_average=[load_start, os.getloadavg()[0]],
       points=(f"seeded Gaussian mixture (seed {s.seed}): {s.knn_clusters} "
               "centres ~ N(0, I), per-cluster noise scale ~ U(0.2, 0.6)"),
       note=("ours: p2v_jax.knn.all_knn, exact (group minima, then re-rank), "
