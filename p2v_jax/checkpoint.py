@@ -22,6 +22,7 @@ import time
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from p2v_jax import distributed
@@ -108,6 +109,22 @@ def set_aside_damaged(directory: str) -> list[int]:
   return [b for b, _ in bad]
 
 
+def _process_local_as_numpy(tree: Any) -> Any:
+  """In a multi-process run, the leaves that live on this process alone
+  (a stage trained outside the mesh, e.g. the closed loop's controller)
+  as numpy arrays: orbax saves and restores those as host data, equal in
+  every process, where it refuses a process-local jax.Array."""
+  if distributed.process_count() == 1:
+    return tree
+
+  def local(leaf):
+    if isinstance(leaf, jax.Array) and leaf.is_fully_addressable:
+      return np.asarray(leaf)
+    return leaf
+
+  return jax.tree_util.tree_map(local, tree)
+
+
 class Checkpointer:
   """Keeps the latest `max_to_keep` checkpoints of one stage in `directory`."""
 
@@ -123,6 +140,7 @@ class Checkpointer:
     return self._manager.latest_step()
 
   def save(self, step: int, state: Any) -> None:
+    state = _process_local_as_numpy(state)
     self._manager.save(int(step), args=ocp.args.StandardSave(state),
                        force=True)
     self._manager.wait_until_finished()
@@ -131,7 +149,8 @@ class Checkpointer:
 
   def restore(self, step: int, like: Any) -> Any:
     """Restores `step` against the structure, shapes and dtypes of `like`."""
-    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, like)
+    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct,
+                                      _process_local_as_numpy(like))
     return self._manager.restore(
         int(step), args=ocp.args.StandardRestore(abstract))
 

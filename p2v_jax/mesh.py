@@ -56,6 +56,12 @@ def replicate(tree: Any, mesh: Mesh | None) -> Any:
   """Every leaf whole on every device of the mesh (None: unchanged)."""
   if mesh is None:
     return tree
+  if jax.process_count() > 1:
+    # across processes device_put takes host data (equal in every process);
+    # a process-local jax.Array would make a malformed global one
+    tree = jax.tree_util.tree_map(
+        lambda x: np.asarray(x) if isinstance(x, jax.Array) and not
+        jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
   return jax.device_put(tree, replicated(mesh))
 
 

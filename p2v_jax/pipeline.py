@@ -141,17 +141,18 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
       steps_per_call=c.steps_per_call, checkpointer=ckpt, writer=writer,
       checkpoint_every=c.checkpoint_every, quiet=config.quiet)
   ckpt.close()
+  params = _off_mesh(state.params, mesh)
   held_tables = pairs_lib.build_pair_tables(
       train_ds, held_ids, c.max_k, identical_tol=tables.identical_tol)
   ev = pairs_lib.evaluation_pairs(train_ds, held_tables,
                                   c.eval_pairs_per_class, config.seed + 1)
-  scores = lm_lib.score_pairs(metric, state.params, train_ds.obs,
+  scores = lm_lib.score_pairs(metric, params, train_ds.obs,
                               ev["first"], ev["second"])
   accuracy = lm_lib.accuracy_by_class(scores, ev["label"], ev["code"],
                                       c.max_k)
   accuracy["identical_fraction_of_steps"] = float(
       np.mean(tables.pos_label == 0))
-  return metric, state.params, accuracy
+  return metric, params, accuracy
 
 
 def search_graph(config, metric, params, train_ds: TrajectoryDataset,
@@ -223,7 +224,15 @@ def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
       steps_per_call=c.steps_per_call, checkpointer=ckpt, writer=writer,
       checkpoint_every=c.checkpoint_every, quiet=config.quiet)
   ckpt.close()
-  return net, state.params
+  return net, _off_mesh(state.params, mesh)
+
+
+def _off_mesh(params, mesh):
+  """A stage's trained parameters as host arrays when it trained on a mesh:
+  what follows (evaluation, the closed loop's controller) runs on one
+  device in each process and must not mix mesh-placed and device-placed
+  arrays."""
+  return params if mesh is None else distributed.to_host(params)
 
 
 STAGES = ("data", "local_metric", "graph", "plan2vec", "eval")

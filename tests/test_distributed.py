@@ -25,6 +25,9 @@ TINY = ["--config=experiments/configs/nav.py:c_maze_state,smoke",
         "--config.local_metric.checkpoint_every=100",
         "--config.plan2vec.steps=100", "--config.plan2vec.checkpoint_every=50",
         "--config.eval.episodes=20", "--config.eval.baselines=('random',)",
+        # the closed loop's controller trains outside the mesh, in every
+        # process: its checkpoints are process-local arrays
+        "--config.eval.closed_loop_episodes=4", "--config.controller.steps=250",
         "--config.figures=False", "--config.quiet=True"]
 
 
