@@ -54,4 +54,5 @@ def test_exponents_are_fitted_on_the_large_sizes(tmp_path):
             "by_devices": [{"devices": d, "stages": {
                 "plan2vec_step": {"seconds": 0.1 * d}}} for d in (1, 2)]}
   path = scaling_figure.plot_scaling(str(tmp_path / "s.png"), report)
-  assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+  with open(path, "rb") as f:
+    assert f.read(8) == b"\x89PNG\r\n\x1a\n"
