@@ -51,6 +51,11 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+# Config keys added after runs were made, with the value those runs used:
+# a workdir whose config.json lacks one is still current at that value.
+ADDED_SINCE = {"graph.search": "all_pairs", "graph.num_candidates": 256}
+
+
 def write_config(config: ml_collections.ConfigDict, workdir: str,
                  check_only: bool = False,
                  ignore: tuple[str, ...] = ()) -> None:
@@ -64,6 +69,12 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
     with open(path) as f:
       old = json.load(f)
     new = json.loads(text)
+    for key, default in ADDED_SINCE.items():
+      # a workdir written before the key existed ran with its default
+      group, _, field = key.rpartition(".")
+      if field not in old.get(group, {}) and new.get(group, {}).get(
+          field) == default:
+        new[group].pop(field)
     for key in ignore:
       group, _, field = key.rpartition(".")
       for side in (old, new):

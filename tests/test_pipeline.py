@@ -211,3 +211,19 @@ def test_bad_input_one_line_error(tmp_path, flag, needle):
   assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
   assert not (workdir / "results.json").exists()
   assert not (workdir / "dataset.npz").exists()
+
+
+def test_a_workdir_from_before_a_config_key_existed_stays_current(tmp_path):
+  # config.json written before graph.search existed: current at its default
+  # ("all_pairs"), stale at any other value
+  config = nav.get_config("c_maze_state,smoke")
+  pipeline.write_config(config, str(tmp_path))
+  path = tmp_path / "config.json"
+  old = json.loads(path.read_text())
+  del old["graph"]["search"], old["graph"]["num_candidates"]
+  path.write_text(json.dumps(old))
+  pipeline.write_config(config, str(tmp_path), check_only=True)
+  other = config.copy_and_resolve_references()
+  other.graph.search = "candidates"
+  with pytest.raises(ValueError, match="differs in"):
+    pipeline.write_config(other, str(tmp_path), check_only=True)

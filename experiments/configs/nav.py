@@ -72,6 +72,11 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.graph.symmetrize = True  # add j->i for every i->j (motion is reversible)
   c.graph.chunk_size = 128
   c.graph.key_block = 256
+  # "all_pairs" (the paper's batched search, O(N^2)) or "candidates" (the
+  # num_candidates nearest observations, reranked by the local metric:
+  # O(N M), for 10^5 frames and more)
+  c.graph.search = "all_pairs"
+  c.graph.num_candidates = 256
 
   c.plan2vec = ml_collections.ConfigDict()
   # images: an MLP head over the siamese metric's frozen conv encoder
