@@ -10,7 +10,9 @@ Every point runs in a fresh process (so its peak memory is its own):
 c_maze state rollouts of N frames (data_gen.navigation), then the stages
 of measure_point. The device points force D CPU devices
 (--xla_force_host_platform_device_count) and time the search and the
-Plan2Vec step on a D-device mesh at --device_n frames. Writes
+Plan2Vec step on a D-device mesh at --device_n frames. Each point is
+kept in DIR/points/ as it finishes (a sweep started again reuses them).
+Writes
 DIR/scaling.json (every point, the fitted exponents, estimates for a
 10 M-frame run on 8 and 64 devices) and DIR/scaling.png; prints a table.
 """
@@ -68,6 +70,20 @@ def _measure(n: int, devices: int, stages: list[str], path: str) -> None:
 
 
 def _run_point(n: int, devices: int, stages: list[str]) -> dict:
+  """One point in a fresh process; kept in DIR/points/ so that a sweep
+  started again with the same --out reuses the points it has."""
+  done = os.path.join(_OUT.value, "points", f"n{n}_devices{devices}.json")
+  if os.path.exists(done):
+    with open(done) as f:
+      return json.load(f)
+  point = _run_fresh(n, devices, stages)
+  # pylint: disable-next=import-outside-toplevel
+  from p2v_jax import files
+  files.write_json(done, point)
+  return point
+
+
+def _run_fresh(n: int, devices: int, stages: list[str]) -> dict:
   env = dict(os.environ)
   if devices > 1:
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") +
