@@ -17,8 +17,8 @@ from p2v_jax.paper import kill_resume
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# a tiny c_maze state run: 200 frames, short trainings, two checkpoints per
-# stage (so a damaged latest one has one before it)
+# a tiny c_maze state run: 200 frames, short trainings (a damaged newest
+# checkpoint on a 2-process run is experiments.resume_check's, RESULTS.md)
 TINY = ["--config=experiments/configs/nav.py:c_maze_state,smoke",
         "--config.data.n_rollouts=20",
         "--config.local_metric.steps=200",
@@ -146,19 +146,3 @@ def test_two_processes_match_one_process_on_two_devices(tmp_path):
   assert drop(kill_resume.metrics(one)) == drop(kill_resume.metrics(two))
   assert filecmp.cmp(os.path.join(one, "embedding.npy"),
                      os.path.join(two, "embedding.npy"), shallow=False)
-
-  # a damaged latest Plan2Vec checkpoint: the rerun resumes from the one
-  # before it (step 50) and ends on the same bytes
-  step_dir = os.path.join(one, "checkpoints", "plan2vec", "100")
-  victim = _data_file(step_dir)
-  with open(victim, "r+b") as f:
-    f.truncate(os.path.getsize(victim) // 2)
-  os.remove(os.path.join(one, "results.json"))
-  embedding = np.load(os.path.join(one, "embedding.npy"))
-  proc = _run([*TINY, f"--workdir={one}"],
-              {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
-  warnings = [line for line in proc.stderr.splitlines()
-              if line.startswith("warning: checkpoint")]
-  assert len(warnings) == 1 and "resuming from step 50" in warnings[0]
-  np.testing.assert_array_equal(
-      np.load(os.path.join(one, "embedding.npy")), embedding)
