@@ -25,6 +25,7 @@ from typing import Any
 
 import ml_collections
 
+from p2v_jax import checkpoint
 from p2v_jax import files
 
 # results.json keys that may differ between equal runs
@@ -68,7 +69,7 @@ def damage_newest_checkpoint(workdir: str) -> str | None:
   if newest is None:
     return None
   found = [os.path.join(r, n) for r, _, names in os.walk(newest)
-           for n in names if n != "p2v_manifest.json"]
+           for n in names if n != checkpoint.MANIFEST]
   victim = max(found, key=os.path.getsize)
   with open(victim, "r+b") as f:
     f.truncate(os.path.getsize(victim) // 2)
