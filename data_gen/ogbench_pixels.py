@@ -32,7 +32,8 @@ Also here: `write_pixel_dataset` (an OGBench state dataset -> every
 stride-th frame of each episode as pixels) and its CLI:
 
   python -m data_gen.ogbench_pixels --dataset=pointmaze-medium-navigate-v0 \
-      --stride=10 --out=F.npz [--src=~/.ogbench/data/<dataset>.npz]
+      --stride=10 --out=F.npz [--src=~/.ogbench/data/<dataset>.npz] \
+      [--max_episodes=200]
 
 The comparison with OGBench's own renderer and the ball's footprint are in
 data_gen.ogbench_pixels_compare.
@@ -263,6 +264,46 @@ def render_positions(dataset_or_maze_name: str, xy: np.ndarray,
     return renderer.render(xy)
 
 
+class PixelObservations:
+  """An OGBench PointMaze env whose observations are encoded frames.
+
+  Each observation (and the goal in reset's info["goal"]) is the frame
+  `renderer` draws of the simulator's position, passed through `encode`
+  (uint8 [B, S, S, 3] -> float [B, D]; e.g.
+  p2v_jax.data.pixel_keypoints.ForegroundKeypoints). Everything else
+  (reset options, step limit, success, `unwrapped`) is the wrapped env's.
+  Many of these may share one renderer: frames are drawn one at a time.
+  """
+
+  def __init__(self, env, renderer: PixelRenderer, encode):
+    self.env = env
+    self.renderer = renderer
+    self.encode = encode
+
+  @property
+  def unwrapped(self):
+    return self.env.unwrapped
+
+  def observe(self, xy: np.ndarray) -> np.ndarray:
+    """float32 [D]: the encoded frame of one position xy [2]."""
+    frame = self.renderer.render(np.asarray(xy, np.float64)[None, :2])
+    return np.asarray(self.encode(frame)[0], np.float32)
+
+  def reset(self, **kwargs):
+    _, info = self.env.reset(**kwargs)
+    u = self.env.unwrapped
+    info = dict(info, goal=self.observe(u.cur_goal_xy))
+    return self.observe(u.get_xy()), info
+
+  def step(self, action):
+    _, reward, terminated, truncated, info = self.env.step(action)
+    return (self.observe(self.env.unwrapped.get_xy()), reward, terminated,
+            truncated, info)
+
+  def close(self) -> None:
+    self.env.close()
+
+
 def changed_pixels(a: np.ndarray, b: np.ndarray) -> np.ndarray:
   """bool [..., S, S]: pixels of uint8 frames a, b [..., S, S, 3] whose
   largest channel difference exceeds CHANGE_THRESHOLD."""
@@ -294,7 +335,8 @@ def write_pixel_dataset(src_path: str, out_path: str, stride: int,
                         dataset: str | None = None,
                         image_size: int = IMAGE_SIZE,
                         compress: bool = False,
-                        progress: bool = True) -> dict:
+                        progress: bool = True,
+                        max_episodes: int = 0) -> dict:
   """An OGBench PointMaze state dataset's every stride-th frame as pixels.
 
   Keeps frames 0, stride, 2 * stride, ... of each episode (episodes end
@@ -319,6 +361,7 @@ def write_pixel_dataset(src_path: str, out_path: str, stride: int,
     image_size: frame side S.
     compress: np.savez_compressed instead of np.savez.
     progress: progress lines on stderr every ~PROGRESS_SECONDS.
+    max_episodes: > 0: only the source's first episodes.
 
   Returns:
     {"frames": M, "render_seconds", "total_seconds", "frames_per_s"
@@ -335,7 +378,8 @@ def write_pixel_dataset(src_path: str, out_path: str, stride: int,
     raise ValueError(f"{out_path}: the output file must end in .npz")
   name = dataset if dataset is not None else _infer_dataset(src_path)
   maze_of(name)
-  data = ogbench_files.load(src_path)  # DataError (a ValueError) names it
+  data = ogbench_files.first_episodes(  # DataError (a ValueError) names it
+      ogbench_files.load(src_path), max_episodes)
   position_key = "qpos" if data.qpos is not None else "observations"
   positions = data.qpos if data.qpos is not None else data.observations
   for key, array in ((position_key, positions), ("actions", data.actions)):
@@ -383,6 +427,8 @@ def define_flags() -> None:
                        "episode.")
   flags.DEFINE_integer("image_size", IMAGE_SIZE, "Frame side in pixels.")
   flags.DEFINE_bool("compress", False, "Write with np.savez_compressed.")
+  flags.DEFINE_integer("max_episodes", 0, "> 0: only the source's first "
+                       "episodes.")
 
 
 def main(argv: list[str]) -> int:
@@ -394,7 +440,8 @@ def main(argv: list[str]) -> int:
     src = f.src or ogbench_files.default_path(f.dataset)
     summary = write_pixel_dataset(src, f.out, f.stride, dataset=f.dataset,
                                   image_size=f.image_size,
-                                  compress=f.compress)
+                                  compress=f.compress,
+                                  max_episodes=f.max_episodes)
   except (ValueError, OSError, render.RenderError) as e:
     print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
     return 1

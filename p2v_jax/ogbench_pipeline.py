@@ -7,13 +7,22 @@
   ->  closed-loop episodes in OGBench's env: its 5 tasks, its noise,
   success rule and step limit.
 
+With `observation` = "pixels" (the visual-pointmaze-* configs) the data
+are 64x64 frames rendered by data_gen.ogbench_pixels, every frame is read
+as its foreground keypoint (p2v_jax/data/pixel_keypoints.py: what differs
+from the static background, a few pixels), and the evaluation env renders
+every observation and goal with the same renderer and reads them the same
+way.
+
 The workdir holds config.json, metrics.jsonl, checkpoints/, graph.npz,
-embedding.npy (Phi of every node) and results.json (BUILD.md, "OGBench
-results"). A killed run resumes from its checkpoints.
+embedding.npy (Phi of every node), keypoints.npz (pixels: the background)
+and results.json (BUILD.md, "OGBench results"). A killed run resumes from
+its checkpoints.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -37,6 +46,7 @@ from p2v_jax import neighbors as nbr_lib
 from p2v_jax import pipeline
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.data import ogbench_files
+from p2v_jax.data import pixel_keypoints
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 from p2v_jax.eval import ogbench_eval
 from p2v_jax.metric_writer import CompileStats, MetricWriter
@@ -64,9 +74,20 @@ def peak_rss_gib() -> float:
   return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
+def is_pixels(config) -> bool:
+  observation = config.get("observation", "state")
+  if observation not in ("state", "pixels"):
+    raise ValueError(f"observation must be 'state' or 'pixels', got "
+                     f"{observation!r}")
+  return observation == "pixels"
+
+
 def dataset_path(config) -> str:
-  return config.data_path or ogbench_files.default_path(config.dataset,
-                                                        config.data_dir)
+  """The file the run reads: OGBench's states, or (pixels) the frames."""
+  if config.data_path:
+    return config.data_path
+  name = ("visual-" if is_pixels(config) else "") + config.dataset
+  return ogbench_files.default_path(name, config.data_dir)
 
 
 def ensure_dataset(config) -> float:
@@ -78,16 +99,47 @@ def ensure_dataset(config) -> float:
     return 0.0
   if config.data_path:
     raise DataError(f"{path}: no such file")
-  from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
-  log(f"[data] {path} absent: generating it by OGBench's recipe "
-      f"(seed {config.data.generate_seed})")
   start = time.perf_counter()
-  train, val = ogbench_maze.generate(config.dataset,
-                                     config.data.generate_seed,
-                                     progress=not config.quiet)
-  ogbench_maze.write(ogbench_files.val_path(path), val)
-  ogbench_maze.write(path, train)
+  state_path = ogbench_files.default_path(config.dataset, config.data_dir)
+  if not os.path.exists(state_path):
+    from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
+    log(f"[data] {state_path} absent: generating it by OGBench's recipe "
+        f"(seed {config.data.generate_seed})")
+    train, val = ogbench_maze.generate(config.dataset,
+                                       config.data.generate_seed,
+                                       progress=not config.quiet)
+    ogbench_maze.write(ogbench_files.val_path(state_path), val)
+    ogbench_maze.write(state_path, train)
+  if is_pixels(config):
+    from data_gen import ogbench_pixels  # pylint: disable=import-outside-toplevel
+    p = config.pixels
+    log(f"[data] {path} absent: rendering every {p.stride}th frame of the "
+        f"first {p.max_episodes} episodes of {state_path}")
+    ogbench_pixels.write_pixel_dataset(
+        state_path, path, p.stride, dataset=config.dataset,
+        image_size=p.image_size, progress=not config.quiet,
+        max_episodes=p.max_episodes)
   return time.perf_counter() - start
+
+
+def load_data(config, workdir: str):
+  """(OGBenchData whose observations the pipeline learns from, the frame
+  reader or None). Pixels: frames -> foreground keypoints, the background
+  fitted on the training frames once and kept in WORKDIR/keypoints.npz."""
+  if not is_pixels(config):
+    return ogbench_files.first_episodes(
+        ogbench_files.load(dataset_path(config)),
+        config.data.max_episodes), None
+  frames, data = pixel_keypoints.load_frames(dataset_path(config))
+  path = os.path.join(workdir, "keypoints.npz")
+  if os.path.exists(path):
+    reader = pixel_keypoints.ForegroundKeypoints.load(path)
+  else:
+    reader = pixel_keypoints.ForegroundKeypoints.fit(
+        frames, config.pixels.threshold, seed=config.seed)
+    reader.save(path)
+  data = pixel_keypoints.with_keypoints(data, reader(frames))
+  return ogbench_files.first_episodes(data, config.data.max_episodes), reader
 
 
 def graph_nodes(config, metric, lm_params, train_ds: TrajectoryDataset,
@@ -144,6 +196,7 @@ class Trained:
   nodes: int
   graph_stats: dict
   local_metric: dict
+  reader: Any = None  # pixels: frames -> what the agent observes
 
 
 def train_and_evaluate(config: ml_collections.ConfigDict,
@@ -168,6 +221,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict,
                      episodes=trained.data.num_episodes,
                      nodes=trained.nodes,
                      node_stride=config.data.node_stride),
+        observation="pixels" if is_pixels(config) else "state",
         graph=trained.graph_stats, local_metric=trained.local_metric,
         compile=compile_stats.summary(),
         peak_rss_gib=round(peak_rss_gib(), 3),
@@ -194,8 +248,7 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
   pipeline.write_config(config, workdir, check_only=True,
                         ignore=NOT_TRAINING)
   timed = functools.partial(_timed, timings)
-  data = timed("data", lambda: ogbench_files.first_episodes(
-      ogbench_files.load(dataset_path(config)), config.data.max_episodes))
+  data, reader = timed("data", lambda: load_data(config, workdir))
   ds = ogbench_files.to_trajectories(data, config.data.node_stride,
                                      config.dataset)
   pipeline.write_config(config, workdir,
@@ -229,7 +282,8 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
                       control)
   files.save_npy(os.path.join(workdir, "embedding.npy"),
                  np.asarray(agent.node_emb))
-  return Trained(agent, data, node_ds.num_frames, graph_stats, accuracy)
+  return Trained(agent, data, node_ds.num_frames, graph_stats, accuracy,
+                 reader)
 
 
 def with_agent_settings(trained: Trained, config) -> Trained:
@@ -278,9 +332,30 @@ def evaluate(config, trained: Trained, timings: dict | None = None,
   """OGBench's 5 tasks (and the validation goals, each mode) in its env;
   with `figures_dir`, also FIGURES_DIR/episodes.png (`plot_tasks`)."""
   timings = {} if timings is None else timings
-  timed = functools.partial(_timed, timings)
+  if not is_pixels(config):
+    from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
+    return _evaluate(config, trained, timings, figures_dir,
+                     lambda: ogbench_maze.make_env(config.dataset))
+  with pixel_envs(config, trained.reader) as make_env:
+    return _evaluate(config, trained, timings, figures_dir, make_env)
+
+
+@contextlib.contextmanager
+def pixel_envs(config, reader):
+  """Yields make_env for evaluation from pixels: OGBench's env, every
+  observation and goal rendered by one shared renderer (the datasets')
+  and read by `reader`."""
   from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
-  make_env = lambda: ogbench_maze.make_env(config.dataset)
+  from data_gen import ogbench_pixels  # pylint: disable=import-outside-toplevel
+  with ogbench_pixels.PixelRenderer(config.dataset,
+                                    config.pixels.image_size) as renderer:
+    yield lambda: ogbench_pixels.PixelObservations(
+        ogbench_maze.make_env(config.dataset), renderer, reader)
+
+
+def _evaluate(config, trained: Trained, timings: dict, figures_dir: str,
+              make_env) -> dict:
+  timed = functools.partial(_timed, timings)
   agent, e = with_agent_settings(trained, config).agent, config.eval
   results = {}
   if e.episodes_per_task:
@@ -325,6 +400,9 @@ def _with_settings(config, settings: dict[str, Any]):
 def diagnose(config, workdir: str, settings: dict[str, Any]) -> dict:
   """The validation goals of `tune`, with each failure explained
   (`ogbench_eval.diagnose_failures`; first validation mode only)."""
+  if is_pixels(config):
+    raise ValueError("diagnose reads node observations as positions: "
+                     "state configs only")
   files.enable_compile_cache(config.get("compile_cache") or None)
   trained = train(config, workdir)
   test = _with_settings(config, settings)

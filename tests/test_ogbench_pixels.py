@@ -155,3 +155,25 @@ def test_compare_cli_without_out_is_one_line_error_and_exit_1():
   lines = run.stderr.strip().splitlines()
   assert len(lines) == 1 and lines[0].startswith("error: ")
   assert "--out" in lines[0]
+
+
+def test_pixel_observations_read_the_rendered_ball(renderer):
+  from data_gen import ogbench_maze  # pylint: disable=import-outside-toplevel
+  from p2v_jax.data import pixel_keypoints  # pylint: disable=import-outside-toplevel
+  empty = renderer.render(np.array([ogbench_pixels._OFF_VIEW_XY]))[0]
+  env = ogbench_pixels.PixelObservations(
+      ogbench_maze.make_env(NAME), renderer,
+      pixel_keypoints.ForegroundKeypoints(empty))
+  ob, info = env.reset(seed=0, options=dict(task_id=1))
+  u = env.unwrapped
+  here = lambda xy: renderer.ball_pixel(np.asarray(xy)[None])[0]
+  assert ob.shape == (2,) and ob.dtype == np.float32
+  np.testing.assert_allclose(ob, here(u.get_xy()), atol=1.0)
+  np.testing.assert_allclose(info["goal"], here(u.cur_goal_xy), atol=1.0)
+  start = ob
+  for _ in range(5):
+    ob, _, terminated, truncated, _ = env.step(np.array([1.0, 0.0]))
+  assert not (terminated or truncated)
+  np.testing.assert_allclose(ob, here(u.get_xy()), atol=1.0)
+  assert ob[1] - start[1] > 1.0  # +x is to the right of the image
+  env.close()

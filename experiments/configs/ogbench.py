@@ -2,12 +2,21 @@
 
   --config=experiments/configs/ogbench.py:pointmaze-large-stitch-v0
   --config=experiments/configs/ogbench.py:pointmaze-medium-navigate-v0,smoke
+  --config=experiments/configs/ogbench.py:visual-pointmaze-large-navigate-v0
 
 The dataset is read from --config.data_path, else from OGBench's data
 directory (~/.ogbench/data/<name>.npz), else generated there by OGBench's
 recipe (data_gen/ogbench_maze.py). Learned parts start from the c_maze_state
 settings; what was changed, and on which validation data it was chosen, is
 in BUILD.md ("OGBench settings").
+
+`visual-pointmaze-<maze>-navigate-v0`: the same task from 64x64 frames of
+OGBench's pixel view (data_gen/ogbench_pixels.py renders them), read as
+their foreground keypoints (p2v_jax/data/pixel_keypoints.py). The frames
+are every `pixels.stride`-th frame of the first `pixels.max_episodes`
+episodes of the state dataset (DATA_DIR/visual-<dataset>.npz, rendered
+when absent); every other setting is the state config's, none chosen on
+pixel runs.
 """
 
 import ml_collections
@@ -20,7 +29,12 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   parts = arg.split(",")
   name, smoke = parts[0], "smoke" in parts[1:]
   unknown = [p for p in parts[1:] if p != "smoke"]
+  pixels = name.startswith("visual-")
+  name = name.removeprefix("visual-")
   bits = name.split("-")
+  if pixels and bits[2:3] != ["navigate"]:
+    raise ValueError(f"pixel configs are visual-pointmaze-<maze>-navigate-"
+                     f"v0, got {arg!r}")
   if unknown or len(bits) != 4 or bits[0] != "pointmaze":
     raise ValueError(f"config arg must be '<OGBench PointMaze dataset name>"
                      f"[,smoke]' (e.g. pointmaze-large-stitch-v0), got "
@@ -89,6 +103,19 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   # settings there; the 5 tasks are never used to choose)
   c.eval.validation_modes = ("plan",)
 
+  if pixels:
+    c.observation = "pixels"
+    c.pixels = ml_collections.ConfigDict()
+    # 200 episodes x every 10th frame = 20 200 frames (250 MB as uint8):
+    # rendering all 10^6 frames would take ~6 h here and 12 GB
+    c.pixels.max_episodes = 200
+    c.pixels.stride = 10
+    c.pixels.image_size = 64  # OGBench's pixel observations
+    c.pixels.threshold = 8  # grey levels: pixel_keypoints.THRESHOLD
+    c.data.node_stride = 1  # the frames are already every 10th
+    c.controller.max_offset = 3  # kept frames: 30 env steps, as for states
+    c.eval.validation_episodes = 0  # nothing is chosen on pixel runs
+
   if smoke:
     c.data.max_episodes = 20
     c.local_metric.steps = 1000
@@ -96,4 +123,6 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
     c.controller.steps = 500
     c.eval.episodes_per_task = 2
     c.eval.validation_episodes = 0
+    if pixels:
+      c.pixels.max_episodes = 20
   return c
