@@ -41,10 +41,13 @@ PEERS = {
 
 
 def row_key(results: dict) -> str:
-  """'pointmaze-giant-navigate-v0', + ' (first E episodes)' if cut, +
+  """'pointmaze-giant-navigate-v0' ('visual-...' from pixels), + ' (first
+  E episodes)' if cut, +
   ' (data: <file>)' when read from a --config.data_path of its own."""
   config = results["config"]
   key = config["dataset"]
+  if config.get("observation") == "pixels":  # no published peer numbers
+    key = "visual-" + key
   episodes = config.get("data", {}).get("max_episodes", 0)
   if episodes:
     key += f" (first {episodes} episodes)"
