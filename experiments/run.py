@@ -99,7 +99,9 @@ def _run_ogbench(config) -> int:
   from p2v_jax import ogbench_pipeline
   results = ogbench_pipeline.train_and_evaluate(config, _WORKDIR.value)
   low, high = results["success_ci95"]
-  print(f"{config.dataset}: success_rate {results['success_rate']:.3f} "
+  name = ("visual-" if results.get("observation") == "pixels" else ""
+          ) + config.dataset
+  print(f"{name}: success_rate {results['success_rate']:.3f} "
         f"(95% CI {low:.3f}-{high:.3f}), per task {results['per_task']}, "
         f"{results['timings_s']['total']:.0f} s")
   workdir = os.path.abspath(_WORKDIR.value)

@@ -187,6 +187,27 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       prune_after=config.agent.prune_after)
 
 
+def dense_path(config) -> str:
+  """Pixels: the file of every frame of the first episodes (the
+  controller's data), beside the node frames' file."""
+  path = dataset_path(config)
+  return path[:-len(".npz")] + "-dense.npz"
+
+
+def controller_data(config, data: ogbench_files.OGBenchData, reader
+                    ) -> ogbench_files.OGBenchData:
+  """What the controller learns from: the first `controller.max_episodes`
+  episodes (0: all) of the run's data, or, for pixels, of the dense file
+  (every frame, read by the same reader): inverse dynamics needs targets
+  1..max_offset frames ahead, which every-10th frames do not have."""
+  episodes = config.controller.get("max_episodes", 0)
+  if reader is None:
+    return ogbench_files.first_episodes(data, episodes)
+  frames, dense = pixel_keypoints.load_frames(dense_path(config))
+  return ogbench_files.first_episodes(
+      pixel_keypoints.with_keypoints(dense, reader(frames)), episodes)
+
+
 @dataclasses.dataclass(frozen=True)
 class Trained:
   """What training left: the agent, the data it came from, and stats."""
@@ -273,8 +294,10 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
   net, params = timed("plan2vec", lambda: pipeline.train_plan2vec(
       config, inputs, graph, workdir, writer))
   c = config.controller
+  control_data = controller_data(config, data, reader)
   control = timed("controller", lambda: controller_lib.train(
-      data.observations, data.actions, data.episode, hidden=tuple(c.hidden),
+      control_data.observations, control_data.actions,
+      control_data.episode, hidden=tuple(c.hidden),
       max_offset=c.max_offset, steps=c.steps, batch_size=c.batch_size,
       learning_rate=c.learning_rate, seed=config.seed + 11, workdir=workdir,
       writer=writer, quiet=config.quiet))

@@ -53,7 +53,8 @@ def log(msg: str) -> None:
 
 # Config keys added after runs were made, with the value those runs used:
 # a workdir whose config.json lacks one is still current at that value.
-ADDED_SINCE = {"graph.search": "all_pairs", "graph.num_candidates": 256}
+ADDED_SINCE = {"graph.search": "all_pairs", "graph.num_candidates": 256,
+               "controller.max_episodes": 0}
 
 
 def write_config(config: ml_collections.ConfigDict, workdir: str,

@@ -41,6 +41,10 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c.num_neighbors = 128  # K of the search and of graph_build
   c.radius = 1.0  # score radius of the search and of graph_build
   c.allpairs_repeats = 1  # steady calls of the all-pairs search
+  # the same network's all-pairs scoring in PyTorch, in the same run, when
+  # torch is installed (the torch-peer extra): best of 1 / 2 threads
+  c.torch_peer = True
+  c.torch_chunk_size = 128
 
   c.p2v_latent = 64  # Phi's embedding size
   # the Plan2Vec chunk's batch: uniform pairs + agents x horizon rollouts

@@ -68,6 +68,7 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   c.controller.steps = 3000
   c.controller.batch_size = 512
   c.controller.learning_rate = 1e-3
+  c.controller.max_episodes = 0  # > 0: only the first episodes' frames
 
   c.agent = ml_collections.ConfigDict()
   c.agent.mode = "plan"  # or "greedy", "greedy_then_plan"

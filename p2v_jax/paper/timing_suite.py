@@ -34,6 +34,7 @@ from p2v_jax.paper import graph_timings
 from p2v_jax.paper import image_timings
 from p2v_jax.paper import knn_timings
 from p2v_jax.paper import stage_timings as stages
+from p2v_jax.paper import torch_allpairs
 
 Entry = dict[str, Any]
 Log = Callable[[str], None]
@@ -136,6 +137,14 @@ def run_all(settings: Any, dataset: Any, log: Log | None = None,
   record(stages.bench_local_metric_train(ctx))
   allpairs = stages.bench_allpairs(ctx)
   allpairs["fraction_of_matmul"] = allpairs["achieved_gflops"] / ceiling
+  if settings.get("torch_peer", True) and torch_allpairs.available():
+    allpairs.update(torch_allpairs.bench(
+        ctx.metric, ctx.metric_params, dataset.obs, settings.num_neighbors,
+        chunk_size=settings.get("torch_chunk_size", 128)))
+    allpairs["speedup_vs_torch"] = (allpairs["pairs_per_s"]
+                                    / allpairs["torch_pairs_per_s"])
+  else:
+    allpairs["torch_pairs_per_s"] = None  # torch not installed, or off
   record(allpairs)
   record(stages.bench_plan2vec(ctx))
   for entry in stages.bench_greedy_and_dijkstra(ctx):
@@ -216,6 +225,8 @@ def format_table(entries: list[Entry]) -> str:
                f"faiss exact, x{e['ratio_vs_faiss_hnsw']:.3g} faiss HNSW")
     elif "fraction_of_matmul" in e:
       extra = f"fraction_of_matmul={e['fraction_of_matmul']:.3f}"
+      if e.get("speedup_vs_torch") is not None:
+        extra += f", x{e['speedup_vs_torch']:.3g} PyTorch"
     elif "greedy_speedup_vs_dijkstra" in e:
       extra = f"speedup_vs_dijkstra={e['greedy_speedup_vs_dijkstra']:.3g}"
     elif "rerank_seconds" in e:
