@@ -82,23 +82,35 @@ def is_pixels(config) -> bool:
   return observation == "pixels"
 
 
+def _pixel_file(config, episodes: int, stride: int) -> str:
+  return ogbench_files.default_path(
+      f"visual-{config.dataset}-first{episodes}-every{stride}",
+      config.data_dir)
+
+
 def dataset_path(config) -> str:
-  """The file the run reads: OGBench's states, or (pixels) the frames."""
+  """The file the run reads: OGBench's states, or (pixels) the node
+  frames, by default DATA_DIR/visual-<dataset>-first<E>-every<S>.npz (the
+  name says which frames it holds)."""
   if config.data_path:
     return config.data_path
-  name = ("visual-" if is_pixels(config) else "") + config.dataset
-  return ogbench_files.default_path(name, config.data_dir)
+  if not is_pixels(config):
+    return ogbench_files.default_path(config.dataset, config.data_dir)
+  return _pixel_file(config, config.pixels.max_episodes, config.pixels.stride)
 
 
 def ensure_dataset(config) -> float:
   """Generates the dataset by OGBench's recipe when its file is absent
   (config.data_path given and missing is an error). Returns seconds spent
   generating (0 when the file was there)."""
-  path = dataset_path(config)
-  if os.path.exists(path):
+  paths = [dataset_path(config)]
+  if is_pixels(config):
+    paths.append(dense_path(config))
+  missing = [p for p in paths if not os.path.exists(p)]
+  if not missing:
     return 0.0
-  if config.data_path:
-    raise DataError(f"{path}: no such file")
+  if config.data_path or config.get("pixels", {}).get("dense_path"):
+    raise DataError(f"{missing[0]}: no such file")
   start = time.perf_counter()
   state_path = ogbench_files.default_path(config.dataset, config.data_dir)
   if not os.path.exists(state_path):
@@ -113,12 +125,16 @@ def ensure_dataset(config) -> float:
   if is_pixels(config):
     from data_gen import ogbench_pixels  # pylint: disable=import-outside-toplevel
     p = config.pixels
-    log(f"[data] {path} absent: rendering every {p.stride}th frame of the "
-        f"first {p.max_episodes} episodes of {state_path}")
-    ogbench_pixels.write_pixel_dataset(
-        state_path, path, p.stride, dataset=config.dataset,
-        image_size=p.image_size, progress=not config.quiet,
-        max_episodes=p.max_episodes)
+    for path, stride, episodes in zip(
+        paths, (p.stride, 1), (p.max_episodes, p.dense_episodes),
+        strict=True):
+      if path in missing:
+        log(f"[data] {path} absent: rendering every {stride}th frame of "
+            f"the first {episodes} episodes of {state_path}")
+        ogbench_pixels.write_pixel_dataset(
+            state_path, path, stride, dataset=config.dataset,
+            image_size=p.image_size, progress=not config.quiet,
+            max_episodes=episodes)
   return time.perf_counter() - start
 
 
@@ -188,10 +204,11 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
 
 
 def dense_path(config) -> str:
-  """Pixels: the file of every frame of the first episodes (the
-  controller's data), beside the node frames' file."""
-  path = dataset_path(config)
-  return path[:-len(".npz")] + "-dense.npz"
+  """Pixels: the file of every frame of the first `pixels.dense_episodes`
+  episodes (the controller's data): `pixels.dense_path`, by default
+  DATA_DIR/visual-<dataset>-first<D>-every1.npz."""
+  return (config.pixels.get("dense_path")
+          or _pixel_file(config, config.pixels.dense_episodes, 1))
 
 
 def controller_data(config, data: ogbench_files.OGBenchData, reader

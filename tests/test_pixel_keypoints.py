@@ -114,3 +114,21 @@ def test_visual_configs():
       "visual-pointmaze-medium-navigate-v0,smoke").pixels.max_episodes == 20
   with pytest.raises(ValueError, match="navigate"):
     ogbench_configs.get_config("visual-pointmaze-medium-stitch-v0")
+
+
+def test_pixel_file_names_say_which_frames(tmp_path):
+  from p2v_jax import ogbench_pipeline  # pylint: disable=import-outside-toplevel
+  c = ogbench_configs.get_config("visual-pointmaze-medium-navigate-v0")
+  c.data_dir = str(tmp_path)
+  assert ogbench_pipeline.dataset_path(c) == str(
+      tmp_path / "visual-pointmaze-medium-navigate-v0-first200-every10.npz")
+  assert ogbench_pipeline.dense_path(c) == str(
+      tmp_path / "visual-pointmaze-medium-navigate-v0-first20-every1.npz")
+  smoke = ogbench_configs.get_config(
+      "visual-pointmaze-medium-navigate-v0,smoke")
+  smoke.data_dir = str(tmp_path)
+  assert ogbench_pipeline.dataset_path(smoke) != ogbench_pipeline.dataset_path(c)
+  # a given node-frame file without its dense file: an error, not a render
+  c.data_path = str(_frames_file(tmp_path / "nodes.npz"))
+  with pytest.raises(DataError, match="first20-every1.npz: no such file"):
+    ogbench_pipeline.ensure_dataset(c)

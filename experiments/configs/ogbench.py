@@ -14,9 +14,10 @@ in BUILD.md ("OGBench settings").
 OGBench's pixel view (data_gen/ogbench_pixels.py renders them), read as
 their foreground keypoints (p2v_jax/data/pixel_keypoints.py). The frames
 are every `pixels.stride`-th frame of the first `pixels.max_episodes`
-episodes of the state dataset (DATA_DIR/visual-<dataset>.npz, rendered
-when absent); every other setting is the state config's, none chosen on
-pixel runs.
+episodes of the state dataset (DATA_DIR/visual-<dataset>-first200-every10.npz,
+rendered when absent), and the controller's every frame of the first
+`pixels.dense_episodes` (...-first20-every1.npz); every other setting is
+the state config's.
 """
 
 import ml_collections
@@ -113,8 +114,12 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
     c.pixels.stride = 10
     c.pixels.image_size = 64  # OGBench's pixel observations
     c.pixels.threshold = 8  # grey levels: pixel_keypoints.THRESHOLD
+    # the controller's frames: every frame of the first 20 episodes (20 020
+    # frames, <dataset>-dense.npz beside the node frames): inverse dynamics
+    # needs targets 1..30 frames ahead, which every 10th frame lacks
+    c.pixels.dense_episodes = 20
+    c.pixels.dense_path = ""  # default: DATA_DIR/visual-<dataset>-first20-every1.npz
     c.data.node_stride = 1  # the frames are already every 10th
-    c.controller.max_offset = 3  # kept frames: 30 env steps, as for states
     c.eval.validation_episodes = 0  # nothing is chosen on pixel runs
 
   if smoke:
@@ -126,4 +131,5 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
     c.eval.validation_episodes = 0
     if pixels:
       c.pixels.max_episodes = 20
+      c.pixels.dense_episodes = 2
   return c
