@@ -132,3 +132,23 @@ def test_pixel_file_names_say_which_frames(tmp_path):
   c.data_path = str(_frames_file(tmp_path / "nodes.npz"))
   with pytest.raises(DataError, match="first20-every1.npz: no such file"):
     ogbench_pipeline.ensure_dataset(c)
+
+
+def test_controller_data_reads_the_dense_frames(tmp_path):
+  from p2v_jax import ogbench_pipeline  # pylint: disable=import-outside-toplevel
+  c = ogbench_configs.get_config("visual-pointmaze-medium-navigate-v0")
+  rng = np.random.default_rng(3)
+  background = _scene(rng, 8)
+  spots = rng.integers(0, 6, (6, 2))
+  frames = np.stack([_with_blob(background, r, col) for r, col in spots])
+  c.pixels.dense_path = str(_frames_file(tmp_path / "dense.npz",
+                                         observations=frames))
+  reader = pixel_keypoints.ForegroundKeypoints(background)
+  nodes = pixel_keypoints.load_frames(c.pixels.dense_path)[1]
+  dense = ogbench_pipeline.controller_data(c, nodes, reader)
+  np.testing.assert_allclose(dense.observations[:, 1], spots[:, 1] + 0.5,
+                             atol=1e-5)
+  c.controller.max_episodes = 1  # the first episode's 3 frames only
+  assert len(ogbench_pipeline.controller_data(c, nodes, reader).actions) == 3
+  # states: the run's own data, first episodes
+  assert ogbench_pipeline.controller_data(c, nodes, None).num_episodes == 1
