@@ -23,8 +23,8 @@ def nearest_candidates(obs: np.ndarray, num_candidates: int,
                        pool: int = 1) -> np.ndarray:
   """The `num_candidates` nearest observations (L2, self excluded): int32
   [N, M]. Low-dimensional states (ndim 2, D <= 16) go through a k-d tree
-  (scipy cKDTree: O(N log N), where the matrix-product search is O(N^2),
-  about 100 s at N = 10^5 on 2 cores); everything else through
+  (scipy cKDTree: O(N log N), where the matrix-product search is
+  O(N^2)); everything else through
   `pixel_candidates`."""
   if obs.ndim == 2 and obs.shape[1] <= 16:
     tree = scipy.spatial.cKDTree(np.asarray(obs, np.float64))
