@@ -7,6 +7,7 @@ edges between the cells of the route task 3 must take.
 FILE holds qpos for the run's node set (the pixel frame file), or, with
 --nodes-every-10th, for every frame (a state file with node_stride 10).
 """
+import itertools
 import json
 import sys
 from collections import Counter
@@ -44,7 +45,7 @@ def main(workdir, path, every_10th):
   through = (MEDIUM[np.clip(i, 0, 7), np.clip(j, 0, 7)] == 1).any(0)
   ci, cj = cell(pos)
   pairs = Counter(zip(ci[src], cj[src], ci[dst], cj[dst]))
-  route = {f"{a}->{b}": pairs[a + b] for a, b in zip(ROUTE, ROUTE[1:])}
+  route = {f"{a}->{b}": pairs[a + b] for a, b in itertools.pairwise(ROUTE)}
   print(json.dumps(dict(workdir=workdir, nodes=len(pos), edges=len(dst),
                         edges_through_walls=int(through.sum()),
                         mean_edge_length=float(np.linalg.norm(
