@@ -56,8 +56,14 @@ def val_path(path: str) -> str:
   return path[:-len(".npz")] + "-val.npz"
 
 
-def load(path: str) -> OGBenchData:
-  """Reads and checks one OGBench `.npz`; DataError names file and fault."""
+def read_arrays(path: str, required: tuple[str, ...],
+                optional: tuple[str, ...] = (),
+                kind: str = "an OGBench dataset",
+                plain: str = "OGBench files") -> dict[str, np.ndarray]:
+  """The `required` (and present `optional`) arrays of one `.npz`, read
+  with allow_pickle=False. DataError (one line, naming the file): absent,
+  not a zip, a required key missing (the file is not `kind`), pickled
+  objects (`plain` are plain arrays), unreadable."""
   def fail(msg):
     raise DataError(f"{path}: {msg}")
 
@@ -68,20 +74,46 @@ def load(path: str) -> OGBenchData:
       fail("not an .npz file (no zip header)")
   try:
     with np.load(path, allow_pickle=False) as f:
-      missing = [k for k in REQUIRED if k not in f.files]
+      missing = [k for k in required if k not in f.files]
       if missing:
-        fail(f"not an OGBench dataset: missing {missing} (has {f.files})")
-      arrays = {k: f[k] for k in (*REQUIRED, "qpos") if k in f.files}
+        fail(f"not {kind}: missing {missing} (has {f.files})")
+      return {k: f[k] for k in (*required, *optional) if k in f.files}
   except DataError:
     raise
   except ValueError as e:
     if "pickle" in str(e).lower():
-      fail("holds pickled objects; OGBench files are plain arrays")
+      fail(f"holds pickled objects; {plain} are plain arrays")
     fail(f"unreadable .npz ({e})")
   except (OSError, zipfile.BadZipFile, EOFError) as e:
     fail(f"unreadable .npz ({type(e).__name__}: {e})")
+  raise AssertionError("unreachable")
+
+
+def episodes_of(path: str, terminals: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(terminals bool [T], episode int32 [T], step int32 [T]) of episodes
+  stored back to back; DataError when terminals is not a [T] 0/1 array
+  ending in 1."""
+  if terminals.ndim != 1 or not np.all((terminals == 0) | (terminals == 1)):
+    raise DataError(f"{path}: terminals must be a [T] array of 0/1 (or "
+                    "bool)")
+  terminals = terminals.astype(bool)
+  if not terminals[-1]:
+    raise DataError(f"{path}: the last frame is not marked terminal (a "
+                    "truncated file?)")
+  episode = np.concatenate([[0], np.cumsum(terminals[:-1])]).astype(np.int32)
+  starts = np.concatenate([[0], np.nonzero(terminals[:-1])[0] + 1])
+  step = (np.arange(len(terminals)) - starts[episode]).astype(np.int32)
+  return terminals, episode, step
+
+
+def load(path: str) -> OGBenchData:
+  """Reads and checks one OGBench `.npz`; DataError names file and fault."""
+  def fail(msg):
+    raise DataError(f"{path}: {msg}")
+
+  arrays = read_arrays(path, REQUIRED, ("qpos",))
   obs, actions = arrays["observations"], arrays["actions"]
-  terminals = arrays["terminals"]
   n = len(obs)
   if obs.ndim != 2 or not np.issubdtype(obs.dtype, np.floating):
     fail(f"observations must be float [T, D] states, got {obs.dtype} "
@@ -93,17 +125,10 @@ def load(path: str) -> OGBenchData:
     fail("empty (0 frames)")
   if actions.ndim != 2:
     fail(f"actions must be [T, A], got shape {actions.shape}")
-  if terminals.ndim != 1 or not np.all((terminals == 0) | (terminals == 1)):
-    fail("terminals must be a [T] array of 0/1 (or bool)")
   for key in ("observations", "actions", "qpos"):
     if key in arrays and not np.all(np.isfinite(arrays[key])):
       fail(f"{key} holds NaN or inf")
-  terminals = terminals.astype(bool)
-  if not terminals[-1]:
-    fail("the last frame is not marked terminal (a truncated file?)")
-  episode = np.concatenate([[0], np.cumsum(terminals[:-1])]).astype(np.int32)
-  starts = np.concatenate([[0], np.nonzero(terminals[:-1])[0] + 1])
-  step = (np.arange(n) - starts[episode]).astype(np.int32)
+  terminals, episode, step = episodes_of(path, arrays["terminals"])
   qpos = arrays.get("qpos")
   return OGBenchData(obs.astype(np.float32), actions.astype(np.float32),
                      terminals, None if qpos is None else

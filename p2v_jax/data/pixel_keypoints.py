@@ -25,12 +25,12 @@ Numpy only; files load with allow_pickle=False.
 from __future__ import annotations
 
 import dataclasses
-import os
 import zipfile
 
 import numpy as np
 
 from p2v_jax import files
+from p2v_jax.data import ogbench_files
 from p2v_jax.data.dataset import DataError
 from p2v_jax.data.ogbench_files import OGBenchData
 
@@ -46,9 +46,8 @@ def load_frames(path: str) -> tuple[np.ndarray, OGBenchData]:
   """Reads and checks one pixel dataset file.
 
   Returns:
-    (frames uint8 [M, S, S, 3], OGBenchData with observations = None in
-    meaning: its `observations` field holds a [M, 0] placeholder until
-    keypoints replace it, see `with_keypoints`).
+    (frames uint8 [M, S, S, 3], the file's OGBenchData whose observations
+    are an empty [M, 0] placeholder until `with_keypoints` fills them).
 
   Raises:
     DataError: one line naming the file and what is wrong with it.
@@ -56,24 +55,10 @@ def load_frames(path: str) -> tuple[np.ndarray, OGBenchData]:
   def fail(msg):
     raise DataError(f"{path}: {msg}")
 
-  if not os.path.exists(path):
-    fail("no such file")
-  try:
-    with np.load(path, allow_pickle=False) as f:
-      missing = [k for k in REQUIRED if k not in f.files]
-      if missing:
-        fail(f"not a pixel dataset: missing {missing} (has {f.files})")
-      arrays = {k: f[k] for k in (*REQUIRED, "qpos") if k in f.files}
-  except DataError:
-    raise
-  except ValueError as e:
-    if "pickle" in str(e).lower():
-      fail("holds pickled objects; pixel datasets are plain arrays")
-    fail(f"unreadable .npz ({e})")
-  except (OSError, zipfile.BadZipFile, EOFError) as e:
-    fail(f"unreadable .npz ({type(e).__name__}: {e})")
+  arrays = ogbench_files.read_arrays(path, REQUIRED, ("qpos",),
+                                     kind="a pixel dataset",
+                                     plain="pixel datasets")
   frames, actions = arrays["observations"], arrays["actions"]
-  terminals = arrays["terminals"]
   if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
     fail(f"observations must be uint8 [M, S, S, 3] frames, got "
          f"{frames.dtype} {frames.shape}")
@@ -85,14 +70,8 @@ def load_frames(path: str) -> tuple[np.ndarray, OGBenchData]:
       fail(f"{key} has {len(value)} rows but observations has {n}")
   if actions.ndim != 2 or not np.all(np.isfinite(actions)):
     fail(f"actions must be finite [M, A], got shape {actions.shape}")
-  if terminals.ndim != 1 or not np.all((terminals == 0) | (terminals == 1)):
-    fail("terminals must be a [M] array of 0/1 (or bool)")
-  terminals = terminals.astype(bool)
-  if not terminals[-1]:
-    fail("the last frame is not marked terminal (a truncated file?)")
-  episode = np.concatenate([[0], np.cumsum(terminals[:-1])]).astype(np.int32)
-  starts = np.concatenate([[0], np.nonzero(terminals[:-1])[0] + 1])
-  step = (np.arange(n) - starts[episode]).astype(np.int32)
+  terminals, episode, step = ogbench_files.episodes_of(path,
+                                                       arrays["terminals"])
   qpos = arrays.get("qpos")
   data = OGBenchData(np.zeros((n, 0), np.float32),
                      actions.astype(np.float32), terminals,
