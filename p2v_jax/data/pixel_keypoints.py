@@ -36,8 +36,8 @@ from p2v_jax.data.ogbench_files import OGBenchData
 
 REQUIRED = ("observations", "actions", "terminals")
 # a pixel is foreground by as much as its largest channel differs from the
-# background beyond this (of 255): MSAA edges and JPEG-free renders differ
-# by 0-2 grey levels between two frames of one scene
+# background beyond this (of 255; data_gen.ogbench_pixels counts a pixel
+# as changed past the same 8)
 THRESHOLD = 8
 BACKGROUND_FRAMES = 2000  # frames the median is taken over
 
