@@ -1,7 +1,9 @@
 # Diagnosis (ground truth read for the report only): the pixel-trained agent of a
 # workdir, observing the affine image of its true position in keypoint space
 # (fitted on the frame file) instead of rendered frames.
-#   python affine_observations.py WORKDIR
+#   python affine_observations.py WORKDIR            (a pixel workdir: its frames, its reader)
+#   python affine_observations.py WORKDIR FRAMES.npz (a state workdir trained on
+#       make_affine_states.py output: FRAMES' keypoints, background fitted with seed 0)
 """Diagnostic: the pixel-trained agent, observing the affine image of its
 true position in keypoint space instead of rendered frames."""
 import json, sys, numpy as np
@@ -14,8 +16,12 @@ wd = sys.argv[1]
 with open(wd + "/config.json") as f:
   config = ml_collections.ConfigDict(json.load(f))
 trained = op.train(config, wd)
-frames, data = pixel_keypoints.load_frames(op.dataset_path(config))
-kp = trained.reader(frames)
+if len(sys.argv) > 2:
+  frames, data = pixel_keypoints.load_frames(sys.argv[2])
+  kp = pixel_keypoints.ForegroundKeypoints.fit(frames, seed=0)(frames)
+else:
+  frames, data = pixel_keypoints.load_frames(op.dataset_path(config))
+  kp = trained.reader(frames)
 design = np.concatenate([data.qpos, np.ones((len(kp), 1))], 1)
 fit, *_ = np.linalg.lstsq(design, kp, rcond=None)
 print("affine residual px median", np.median(np.linalg.norm(design @ fit - kp, axis=1)))
