@@ -124,7 +124,14 @@ def to_csr(graph: Graph, weights: str = "hops") -> scipy.sparse.csr_matrix:
   else:
     raise ValueError(f"weights must be 'hops' or 'cost', got {weights!r}")
   n = graph.num_nodes
-  return scipy.sparse.csr_matrix((data, (src, dst)), shape=(n, n))
+  # scipy sums duplicate (src, dst) entries; a repeated slot is one edge,
+  # at its cheapest cost
+  order = np.lexsort((data, dst, src))
+  src, dst, data = src[order], dst[order], data[order]
+  first = np.ones(len(src), bool)
+  first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+  return scipy.sparse.csr_matrix((data[first], (src[first], dst[first])),
+                                 shape=(n, n))
 
 
 def summary(graph: Graph, traj_id: np.ndarray) -> dict[str, float | int]:

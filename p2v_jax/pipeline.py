@@ -30,11 +30,13 @@ from p2v_jax import candidates as candidates_lib
 from p2v_jax import files
 from p2v_jax.eval import clean_v1 as evaluation
 from p2v_jax import graph as graph_lib
+from p2v_jax import heads
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import distributed
 from p2v_jax import mesh as mesh_lib
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
+from p2v_jax import objectives
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax.baselines import registry
 from p2v_jax.checkpoint import Checkpointer
@@ -54,7 +56,13 @@ def log(msg: str) -> None:
 # Config keys added after runs were made, with the value those runs used:
 # a workdir whose config.json lacks one is still current at that value.
 ADDED_SINCE = {"graph.search": "all_pairs", "graph.num_candidates": 256,
-               "controller.max_episodes": 0}
+               "controller.max_episodes": 0, "plan2vec.head": "l2",
+               "plan2vec.iqe_component": 8,
+               "plan2vec.objective": "value_iteration",
+               "plan2vec.expectile_tau": 0.7, "plan2vec.distill_sources": 256,
+               "plan2vec.qrl_cap": 0.0, "plan2vec.qrl_penalty": 100.0,
+               "eval.planner": "greedy", "eval.planners": [],
+               "eval.lookahead": 2}
 
 
 def write_config(config: ml_collections.ConfigDict, workdir: str,
@@ -217,22 +225,38 @@ def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
                    workdir: str, writer: MetricWriter, mesh=None):
   """Value iteration on the graph; `inputs` [N, F] from models.phi_inputs."""
   c = config.plan2vec
+  head, objective = c.get("head", "l2"), c.get("objective", "value_iteration")
+  heads.check_head(head, c.latent, c.get("iqe_component", 8))
+  objectives.check_objective(objective)
   net, params = models.build_embedding(config, inputs, config.seed + 7)
   optimizer = optax.adam(learning_rate(c.learning_rate, c.lr_schedule,
                                        c.steps))
   state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
+  table = None
+  if objective == "distillation":
+    table = tuple(jnp.asarray(a) for a in objectives.shortest_path_table(
+        graph, c.get("distill_sources", 256), config.seed + 13))
+  qrl_cap = c.get("qrl_cap", 0.0)
+  if objective == "qrl" and qrl_cap <= 0:
+    qrl_cap = 1.5 * objectives.largest_path_cost(graph, config.seed + 13)
+    log(f"[plan2vec] qrl_cap = {qrl_cap:.3f} (1.5 x the graph's largest "
+        "path cost from 32 sources)")
   chunk = p2v_lib.make_train_chunk(
       net, optimizer, uniform_batch=c.uniform_batch,
       rollout_agents=c.rollout_agents, rollout_horizon=c.rollout_horizon,
       epsilon=c.epsilon, her_fraction=c.her_fraction,
       target_tau=c.target_tau, steps_per_call=c.steps_per_call,
       refresh_every=c.refresh_every, seed=config.seed,
-      huber_delta=c.huber_delta, mesh=mesh)
-  obs, graph = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
+      huber_delta=c.huber_delta, mesh=mesh, head=head,
+      iqe_component=c.get("iqe_component", 8), objective=objective,
+      expectile_tau=c.get("expectile_tau", 0.7), qrl_cap=qrl_cap,
+      qrl_penalty=c.get("qrl_penalty", 100.0))
+  obs, graph, table = mesh_lib.replicate((jnp.asarray(inputs), graph, table),
+                                         mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
   state = run_resumable(
       stage="plan2vec", state=state,
-      chunk_fn=lambda s: chunk(s, obs, graph), total_steps=c.steps,
+      chunk_fn=lambda s: chunk(s, obs, graph, table), total_steps=c.steps,
       steps_per_call=c.steps_per_call, checkpointer=ckpt, writer=writer,
       checkpoint_every=c.checkpoint_every, quiet=config.quiet)
   ckpt.close()
@@ -335,10 +359,15 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   if config.eval.heldout:
     if make_heldout is None:
       raise ValueError("eval.heldout needs a make_heldout dataset factory")
+    heldout = load_heldout(config, workdir, make_heldout)
     results["heldout_success_rate"] = timed(
         "eval_heldout", lambda: evaluation.evaluate_heldout(
-            config, load_heldout(config, workdir, make_heldout), metric,
-            lm_params, net, params, graph, ds, inputs))
+            config, heldout, metric, lm_params, net, params, graph, ds,
+            inputs))
+    for name, scores in results["planners"].items():
+      scores["heldout_success_rate"] = evaluation.evaluate_heldout(
+          config, heldout, metric, lm_params, net, params, graph, ds, inputs,
+          planner=name)
   if config.eval.get("closed_loop_episodes", 0):
     results["closed_loop"] = timed("eval_closed_loop", lambda: closed_loop
                                    .evaluate(config, ds, metric, lm_params,

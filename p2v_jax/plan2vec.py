@@ -23,23 +23,22 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
+from p2v_jax import heads
 from p2v_jax import mesh as mesh_lib
+from p2v_jax import objectives
 from p2v_jax import training
 from p2v_jax.graph import Graph
 from p2v_jax.nets import Network
 
-
-def safe_norm(x: jax.Array, axis: int = -1) -> jax.Array:
-  """Euclidean norm with a finite (zero) gradient at x = 0."""
-  sq = jnp.sum(x**2, axis=axis)
-  safe = jnp.where(sq > 0, sq, 1.0)
-  return jnp.where(sq > 0, jnp.sqrt(safe), 0.0)
+safe_norm = heads.safe_norm  # re-exported: the L2 head's norm
 
 
 def bellman_target(target_nbr_emb: jax.Array, target_goal_emb: jax.Array,
                    edge_cost: jax.Array, edge_mask: jax.Array,
-                   at_goal: jax.Array) -> jax.Array:
-  """Optimality backup for one (x, g): min over x's K neighbours.
+                   at_goal: jax.Array,
+                   distance: heads.Distance = heads.l2) -> jax.Array:
+  """Optimality backup for one (x, g): min over x's K neighbours of
+  cost(x, n) + d_target(n, g); `objectives.value_iteration_target`.
 
   Args:
     target_nbr_emb: [K, d] target-network embeddings of x's neighbours.
@@ -55,14 +54,15 @@ def bellman_target(target_nbr_emb: jax.Array, target_goal_emb: jax.Array,
   if (target_nbr_emb.ndim, target_goal_emb.ndim, edge_cost.ndim,
       edge_mask.ndim, at_goal.ndim) != (2, 1, 1, 1, 0):
     raise ValueError("bellman_target expects ranks [K,d], [d], [K], [K], []")
-  to_go = safe_norm(target_nbr_emb - target_goal_emb[None])
-  q = jnp.where(edge_mask, edge_cost + to_go, jnp.inf)
-  return jax.lax.stop_gradient(jnp.where(at_goal, 0.0, jnp.min(q)))
+  return objectives.value_iteration_target(
+      target_nbr_emb, target_goal_emb, edge_cost, edge_mask, at_goal,
+      distance)
 
 
 def bellman_residual(x_emb: jax.Array, goal_emb: jax.Array,
-                     target: jax.Array) -> jax.Array:
-  """V(x, g) - target for one transition; 0 where the target is +inf.
+                     target: jax.Array,
+                     distance: heads.Distance = heads.l2) -> jax.Array:
+  """d(x, g) - target for one transition; 0 where the target is +inf.
 
   Args:
     x_emb, goal_emb: [d] online embeddings (gradients flow through both).
@@ -70,9 +70,7 @@ def bellman_residual(x_emb: jax.Array, goal_emb: jax.Array,
   """
   if x_emb.ndim != 1 or goal_emb.ndim != 1 or target.ndim != 0:
     raise ValueError("bellman_residual expects ranks [d], [d], []")
-  value = safe_norm(x_emb - goal_emb)
-  return jnp.where(jnp.isfinite(target), value - jnp.where(
-      jnp.isfinite(target), target, 0.0), 0.0)
+  return objectives.residual(distance(x_emb, goal_emb), target)
 
 
 def greedy_step(cand: jax.Array, mask: jax.Array,
@@ -122,13 +120,26 @@ def embed_all(net: Network, params, obs: jax.Array,
   return emb.reshape(-1, emb.shape[-1])[:n]
 
 
+def random_edge(key: jax.Array, graph: Graph, nodes: jax.Array
+                ) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """One uniformly random valid out-edge of each node: (next node int32
+  [B], its cost [B], valid bool [B]; False for a node with no edge)."""
+  mask = graph.mask[nodes]
+  noise = jax.random.uniform(key, mask.shape)
+  slot = jnp.argmin(jnp.where(mask, noise, jnp.inf), axis=1)[:, None]
+  pick = lambda a: jnp.take_along_axis(a, slot, 1)[:, 0]
+  return pick(graph.idx[nodes]), pick(graph.cost[nodes]), pick(mask)
+
+
 def rollout_pairs(key: jax.Array, node_emb: jax.Array, graph: Graph,
                   num_agents: int, horizon: int, epsilon: float,
-                  her_fraction: float) -> tuple[jax.Array, jax.Array]:
+                  her_fraction: float,
+                  distance: heads.Distance = heads.l2
+                  ) -> tuple[jax.Array, jax.Array]:
   """Epsilon-greedy rollouts on the graph with hindsight relabelling.
 
   Agents start at random nodes with random goals and walk `horizon` steps,
-  greedy on `node_emb` (the cached target embeddings). Each visited state
+  greedy on `distance` over `node_emb` (the cached target embeddings). Each visited state
   keeps its goal, or with probability `her_fraction` takes a state its own
   rollout reaches later as the goal.
 
@@ -143,15 +154,12 @@ def rollout_pairs(key: jax.Array, node_emb: jax.Array, graph: Graph,
   def greedy_toward(node, goal_emb):  # one agent: [], [d] -> []
     cand = graph.idx[node]
     return greedy_step(cand, graph.mask[node],
-                       safe_norm(node_emb[cand] - goal_emb[None]))
+                       heads.to_goal(distance, node_emb[cand], goal_emb))
 
   def walk(nodes, step_key):
     k_eps, k_pick = jax.random.split(step_key)
     greedy = jax.vmap(greedy_toward)(nodes, node_emb[goals])
-    # a uniformly random valid edge: random scores, invalid slots at +inf
-    noise = jax.random.uniform(k_pick, graph.mask[nodes].shape)
-    slot = jnp.argmin(jnp.where(graph.mask[nodes], noise, jnp.inf), axis=1)
-    rand = jnp.take_along_axis(graph.idx[nodes], slot[:, None], 1)[:, 0]
+    rand, _, _ = random_edge(k_pick, graph, nodes)
     explore = jax.random.uniform(k_eps, (num_agents,)) < epsilon
     nxt = jnp.where(explore, rand, greedy)
     return nxt, nodes
@@ -174,8 +182,21 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                      rollout_horizon: int, epsilon: float,
                      her_fraction: float, target_tau: float,
                      steps_per_call: int, refresh_every: int, seed: int,
-                     huber_delta: float, mesh=None):
-  """Returns jitted `chunk(state, obs [N,...], graph) -> (state, metrics)`.
+                     huber_delta: float, mesh=None, head: str = "l2",
+                     iqe_component: int = 8,
+                     objective: str = "value_iteration",
+                     expectile_tau: float = 0.7, qrl_cap: float = 10.0,
+                     qrl_penalty: float = 100.0):
+  """Returns jitted `chunk(state, obs [N,...], graph, table=None) ->
+  (state, metrics)`.
+
+  d(x, g) = `head`(Phi(x), Phi(g)) (p2v_jax/heads.py) is fitted by
+  `objective` (p2v_jax/objectives.py): value iteration (Plan2Vec),
+  expectile TD through one sampled edge (`expectile_tau`), distillation of
+  `table` = (source ids int32 [S], shortest-path costs float32 [S, N]) from
+  `objectives.shortest_path_table`, or QRL's penalised objective
+  (`qrl_cap`, `qrl_penalty`). Every objective sees the same pairs: a
+  uniform batch plus the rollouts' (distillation: sources from the table).
 
   With a `mesh` (p2v_jax/mesh.py; state, obs and graph replicated on it)
   each step's batch and the target network's refresh are split over its
@@ -192,32 +213,72 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
   if steps_per_call % refresh_every:
     raise ValueError(f"steps_per_call={steps_per_call} must be a multiple of "
                      f"refresh_every={refresh_every}")
+  objectives.check_objective(objective)
+  distance = heads.get(head, iqe_component)
   base_key = jax.random.key(seed)
-  example_target = jax.vmap(bellman_target)
-  example_residual = jax.vmap(bellman_residual)
+  example_target = jax.vmap(functools.partial(bellman_target,
+                                              distance=distance))
+  example_edge_target = jax.vmap(functools.partial(
+      objectives.one_edge_target, distance=distance))
+  example_distance = jax.vmap(distance)
+  batch = uniform_batch + rollout_agents * rollout_horizon
 
-  def loss_fn(params, obs_x, obs_g, target):
+  def regression_loss(params, obs_x, obs_g, target):
     model = net.bind(params)
-    residual = example_residual(model(obs_x), model(obs_g), target)
-    return jnp.mean(optax.huber_loss(residual, delta=huber_delta)), residual
+    residual = jax.vmap(objectives.residual)(
+        example_distance(model(obs_x), model(obs_g)), target)
+    if objective == "expectile":
+      return objectives.expectile_loss(residual, expectile_tau), residual
+    return objectives.huber_loss(residual, huber_delta), residual
 
-  def one_step(state: training.TrainState, obs, graph: Graph,
-               target_emb: jax.Array):
-    key = jax.random.fold_in(base_key, state.step)
+  def qrl_loss(params, obs_x, obs_g, obs_n, edge_cost, edge_valid):
+    model = net.bind(params)
+    emb_x = model(obs_x)
+    edge_d = example_distance(emb_x, model(obs_n))
+    loss = objectives.qrl_loss(
+        example_distance(emb_x, model(obs_g)), edge_d, edge_cost,
+        edge_valid, cap=qrl_cap, penalty=qrl_penalty)
+    return loss, jnp.where(edge_valid, edge_d - jnp.where(
+        edge_valid, edge_cost, 0.0), 0.0)
+
+  def sample_pairs(key, graph: Graph, target_emb, table):
     k_x, k_g, k_roll = jax.random.split(key, 3)
     n = graph.num_nodes
+    if objective == "distillation":
+      sources, costs = table
+      row = jax.random.randint(k_x, (batch,), 0, sources.shape[0])
+      g = jax.random.randint(k_g, (batch,), 0, n)
+      return sources[row], g, costs[row, g]
     x_u = jax.random.randint(k_x, (uniform_batch,), 0, n)
     g_u = jax.random.randint(k_g, (uniform_batch,), 0, n)
     x_r, g_r = rollout_pairs(k_roll, target_emb, graph, rollout_agents,
-                             rollout_horizon, epsilon, her_fraction)
-    x = jnp.concatenate([x_u, x_r])
-    g = jnp.concatenate([g_u, g_r])
-    target = example_target(target_emb[graph.idx[x]], target_emb[g],
-                            graph.cost[x], graph.mask[x], x == g)
-    obs_x, obs_g, target = mesh_lib.shard_rows((obs[x], obs[g], target),
-                                               mesh)
+                             rollout_horizon, epsilon, her_fraction,
+                             distance)
+    return jnp.concatenate([x_u, x_r]), jnp.concatenate([g_u, g_r]), None
+
+  def one_step(state: training.TrainState, obs, graph: Graph,
+               target_emb: jax.Array, table):
+    key = jax.random.fold_in(base_key, state.step)
+    x, g, target = sample_pairs(key, graph, target_emb, table)
+    edge_key = jax.random.fold_in(key, 1)
+    if objective == "qrl":
+      nxt, edge_cost, valid = random_edge(edge_key, graph, x)
+      args = mesh_lib.shard_rows((obs[x], obs[g], obs[nxt], edge_cost,
+                                  valid), mesh)
+      loss_fn = qrl_loss
+      target = edge_cost
+    else:
+      if objective == "value_iteration":
+        target = example_target(target_emb[graph.idx[x]], target_emb[g],
+                                graph.cost[x], graph.mask[x], x == g)
+      elif objective == "expectile":
+        nxt, edge_cost, valid = random_edge(edge_key, graph, x)
+        target = example_edge_target(target_emb[nxt], target_emb[g],
+                                     edge_cost, valid, x == g)
+      args = mesh_lib.shard_rows((obs[x], obs[g], target), mesh)
+      loss_fn = regression_loss
     (loss, residual), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-        state.params, obs_x, obs_g, target)
+        state.params, *args)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     target_params = optax.incremental_update(params, state.target_params,
@@ -231,15 +292,20 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                                        / jnp.maximum(jnp.sum(finite), 1)}
     return state, metrics
 
-  def refresh_period(state: training.TrainState, obs, graph: Graph):
+  def refresh_period(state: training.TrainState, obs, graph: Graph, table):
     target_emb = jax.lax.stop_gradient(
         embed_all(net, state.target_params, obs, mesh=mesh))
-    return jax.lax.scan(lambda s, _: one_step(s, obs, graph, target_emb),
-                        state, None, length=refresh_every)
+    return jax.lax.scan(
+        lambda s, _: one_step(s, obs, graph, target_emb, table),
+        state, None, length=refresh_every)
 
-  def chunk(state: training.TrainState, obs: jax.Array, graph: Graph):
+  def chunk(state: training.TrainState, obs: jax.Array, graph: Graph,
+            table=None):
+    if (objective == "distillation") != (table is not None):
+      raise ValueError("the distillation objective, and only it, takes a "
+                       "shortest-path table (objectives.shortest_path_table)")
     state, metrics = jax.lax.scan(
-        lambda s, _: refresh_period(s, obs, graph), state, None,
+        lambda s, _: refresh_period(s, obs, graph, table), state, None,
         length=steps_per_call // refresh_every)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 

@@ -97,6 +97,14 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.plan2vec.her_fraction = 0.5
   c.plan2vec.target_tau = 1.0
   c.plan2vec.huber_delta = 1.0
+  # the cost-to-go's head and what fits it (p2v_jax/heads.py, objectives.py)
+  c.plan2vec.head = "l2"  # l2 | l1 | mrn | iqe | bilinear
+  c.plan2vec.iqe_component = 8  # iqe: coordinates per component
+  c.plan2vec.objective = "value_iteration"  # | expectile | distillation | qrl
+  c.plan2vec.expectile_tau = 0.7  # expectile: HILP's tau
+  c.plan2vec.distill_sources = 256  # distillation: Dijkstra sources
+  c.plan2vec.qrl_cap = 0.0  # qrl: 0 = 1.5 x the graph's largest path cost
+  c.plan2vec.qrl_penalty = 100.0  # qrl: weight of the one-step constraint
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes = 500
@@ -107,6 +115,11 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.eval.success_spacings = 1.0  # node_spacing: in meta["node_spacing"]
   c.eval.max_goal_steps = 0  # > 0: goals within this many true steps
   c.eval.seed = 2024
+  # the planner scored as `success_rate` (p2v_jax/planners.py), and those
+  # scored beside it under results.json's `planners`
+  c.eval.planner = "greedy"  # greedy | lookahead | astar | subgoal
+  c.eval.planners = ()
+  c.eval.lookahead = 2  # lookahead: hops searched per step
   c.eval.baselines = ("sptm_1step", "sptm_full", "vae", "random", "oracle")
   c.eval.vae_latent = 2  # the paper's VAE baseline
   c.eval.vae_steps = 0  # 0: vae.default_steps (images 1200, states 3000)

@@ -11,6 +11,7 @@ check that each hop of Plan2Vec's walks could be taken.
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 import jax.numpy as jnp
@@ -21,9 +22,11 @@ from p2v_jax.eval import metrics as eval_metrics
 from p2v_jax import graph as graph_lib
 from p2v_jax import files
 from p2v_jax import graph_search
+from p2v_jax import heads
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import plan2vec as p2v_lib
+from p2v_jax import planners
 from p2v_jax import planning
 from p2v_jax.baselines.base import Fitted
 from p2v_jax.data.dataset import TrajectoryDataset
@@ -134,12 +137,24 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
     return np.asarray(planning.greedy_walks(
         graph, aux, starts, goals, goal_cost=goal_cost, horizon=c.horizon))
 
-  paths = walk(planning.embedding_cost, jnp.asarray(embedding))
-  main = planning.evaluate(paths, pairs, truth, optimal, radius)
+  def scored(planner):
+    start = time.perf_counter()
+    paths = plan_walks(config, planner, graph, embedding, pairs)
+    seconds = time.perf_counter() - start
+    out = planning.evaluate(paths, pairs, truth, optimal, radius)
+    out.update(walk_feasibility(config, ds, paths, pairs, truth, radius))
+    return paths, dict(out, seconds=round(seconds, 3))
+
+  paths, main = scored(c.get("planner", "greedy"))
   main.update(beyond_success(config, ds, truth, graph, embedding, pairs,
                              paths, optimal, radius))
-  main.update(walk_feasibility(config, ds, paths, pairs, truth, radius))
   main["success_radius"] = radius
+  main["planner"] = c.get("planner", "greedy")
+  main["head"] = dict(name=config.plan2vec.get("head", "l2"),
+                      **heads.diagnostics(heads.from_config(config.plan2vec),
+                                          embedding, seed=c.seed))
+  main["planners"] = {name: scored(name)[1]
+                      for name in c.get("planners", ())}
   success, by_length, notes, extra = {}, {}, {}, {}
   for name, fitted in baselines.items():
     if fitted.full_search:
@@ -158,6 +173,24 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
       "baselines": success, "baselines_by_plan_length": by_length,
       **extra, "baseline_notes": notes,
   }
+
+
+def plan_walks(config, planner: str, graph: graph_lib.Graph,
+               node_emb: np.ndarray, pairs: np.ndarray | None = None, *,
+               starts: np.ndarray | None = None,
+               goal_emb: np.ndarray | None = None) -> np.ndarray:
+  """`planner`'s walks with the run's head: int [episodes, horizon + 1],
+  for test pairs [episodes, 2] of nodes, or from `starts` to goal frames
+  embedded as `goal_emb` [episodes, d]."""
+  c = config.eval
+  if pairs is not None:
+    starts, goals = pairs[:, 0], pairs[:, 1]
+  else:
+    goals = None
+  return planners.plan_walks(
+      planner, graph, node_emb, starts, goals,
+      distance=heads.from_config(config.plan2vec), horizon=c.horizon,
+      lookahead=c.get("lookahead", 2), goal_emb=goal_emb)
 
 
 def hop_rule(config, ds: TrajectoryDataset) -> feasibility.HopRule:
@@ -215,8 +248,7 @@ def beyond_success(config, ds: TrajectoryDataset, truth: np.ndarray,
     sources = pairs[:c.rank_sources, 0]
     true = eval_metrics.true_path_lengths(ds.pos, sources,
                                           c.true_path_radius)
-    learned = np.linalg.norm(embedding[sources][:, None] - embedding[None],
-                             axis=-1)
+    learned = learned_distances(config, embedding, sources)
     out["rank_correlation"] = eval_metrics.rank_correlation(learned, true)
   csr = graph_search.Csr.from_graph(graph)
   cost = {"plan2vec_greedy": [], "astar_phi": [], "sptm_full": []}
@@ -234,21 +266,28 @@ def beyond_success(config, ds: TrajectoryDataset, truth: np.ndarray,
   return out
 
 
-def heldout_goal_cost(cand, goal_ids, aux):
-  """||Phi(n) - Phi(goal frame)|| where goals are frames, not nodes."""
-  node_emb, goal_emb = aux
-  return p2v_lib.safe_norm(node_emb[cand] - goal_emb[goal_ids][:, None])
+def learned_distances(config, embedding: np.ndarray, sources: np.ndarray
+                      ) -> np.ndarray:
+  """d(source, n) by the run's head for every node: float [S, N]."""
+  if config.plan2vec.get("head", "l2") == "l2":
+    return np.linalg.norm(embedding[sources][:, None] - embedding[None],
+                          axis=-1)
+  distance = heads.from_config(config.plan2vec)
+  emb = jnp.asarray(embedding)
+  return np.stack([np.asarray(heads.from_source(distance, emb[s], emb))
+                   for s in sources])
 
 
 def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
                      lm_params, net, params, graph: graph_lib.Graph,
-                     ds: TrajectoryDataset, inputs: np.ndarray) -> float:
+                     ds: TrajectoryDataset, inputs: np.ndarray,
+                     planner: str | None = None) -> float:
   """`clean-v1-heldout`: start and goal frames never seen in training.
 
   The agent places the start frame on the graph at the node its local
   metric scores closest (no ground truth), embeds the goal frame with Phi,
-  and walks greedily; success is the true distance from its node to the
-  goal frame's position.
+  and walks by `planner` (default `eval.planner`, greedy); success is the
+  true distance from its node to the goal frame's position.
   """
   c = config.eval
   rng = np.random.default_rng(c.seed + 1)
@@ -260,10 +299,9 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   goal_inputs = models.phi_inputs(config, metric, lm_params,
                                   heldout.obs[pairs[:, 1]])
   goal_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(goal_inputs))
-  paths = np.asarray(planning.greedy_walks(
-      graph, (node_emb, goal_emb), jnp.asarray(start_nodes),
-      jnp.arange(c.episodes), goal_cost=heldout_goal_cost,
-      horizon=c.horizon))
+  paths = plan_walks(config, planner or c.get("planner", "greedy"), graph,
+                     np.asarray(node_emb), starts=np.asarray(start_nodes),
+                     goal_emb=np.asarray(goal_emb))
   dist = np.linalg.norm(ds.pos[paths] - heldout.pos[pairs[:, 1]][:, None],
                         axis=-1)
   return float(np.mean((dist < c.success_radius).any(axis=1)))
