@@ -70,13 +70,22 @@ def mrn(a: jax.Array, b: jax.Array) -> jax.Array:
 
 def interval_union_length(start: jax.Array, end: jax.Array) -> jax.Array:
   """Total length of the union of intervals [start_j, end_j] (end >= start):
-  [m] floats -> []. Sorted by start, each interval adds what sticks out past
-  the furthest end before it."""
-  order = jnp.argsort(start)
-  start, end = start[order], end[order]
-  reach = jax.lax.cummax(end)
-  before = jnp.concatenate([jnp.full((1,), -jnp.inf, end.dtype), reach[:-1]])
-  return jnp.sum(jax.nn.relu(end - jnp.maximum(start, before)))
+  [..., m] floats -> [...].
+
+  In start order each interval adds what sticks out past the furthest end
+  of those before it. "Before" is computed pairwise (start_i < start_j,
+  ties by index): O(m^2) compares instead of a sort, which XLA runs 3x
+  slower on CPU here for m = 8 (a sorting network of compare-exchanges is
+  fast forward, but its gradient is not).
+  """
+  m = start.shape[-1]
+  earlier_index = jnp.broadcast_to(
+      jnp.arange(m)[:, None] < jnp.arange(m)[None], start.shape + (m,))
+  s_i, s_j = start[..., :, None], start[..., None, :]
+  before = (s_i < s_j) | ((s_i == s_j) & earlier_index)
+  # the furthest end before j, or j's own start when none is before it
+  reach = jnp.max(jnp.where(before, end[..., :, None], s_j), axis=-2)
+  return jnp.sum(jax.nn.relu(end - reach), axis=-1)
 
 
 def iqe(a: jax.Array, b: jax.Array, component: int = 8) -> jax.Array:
@@ -87,7 +96,7 @@ def iqe(a: jax.Array, b: jax.Array, component: int = 8) -> jax.Array:
                      f"heads.iqe_component={component}, got {a.shape[0]}")
   a_c = a.reshape(-1, component)
   b_c = b.reshape(-1, component)
-  return jnp.mean(jax.vmap(interval_union_length)(a_c, jnp.maximum(a_c, b_c)))
+  return jnp.mean(interval_union_length(a_c, jnp.maximum(a_c, b_c)))
 
 
 def bilinear(a: jax.Array, b: jax.Array) -> jax.Array:

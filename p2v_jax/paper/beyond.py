@@ -1,0 +1,275 @@
+"""Heads x objectives x planners on the hard columns (`experiments.beyond`).
+
+For every column and seed the local metric and the graph are trained once
+(WORKDIR/<column>/seed<k>/base, the pipeline stopped after its graph
+stage); every (head, objective) then trains its own Phi in
+WORKDIR/<column>/seed<k>/<head>-<objective>, starting from a copy of the
+base's dataset, local metric and graph, and is scored by every planner on
+the same test pairs (results.json's `planners`). A finished run is read
+back, not recomputed, so the command resumes.
+
+A row's `seconds` is the wall time of that method end to end: the base's
+data, local-metric and graph stages, the run's Phi training and the
+planner's own planning time (the shared stages counted in full for every
+method, as a user running just that method would pay them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import functools
+import json
+import os
+import shutil
+from typing import Any
+
+import ml_collections
+import numpy as np
+
+from p2v_jax import files
+from p2v_jax import pipeline
+from p2v_jax.paper import seed_sweeps
+
+# name -> (experiments/configs module, its get_config arg, overrides, the
+# results key scored as success)
+COLUMNS = {
+    "streetlearn_medium": ("streetlearn", "medium", (), "success_rate"),
+    "rope": ("rope", "", (), "success_rate"),
+    "image_1000_heldout": ("nav", "c_maze_image", ("data.n_rollouts=100",),
+                           "heldout_success_rate"),
+    "c_maze_state_smoke": ("nav", "c_maze_state,smoke", (), "success_rate"),
+}
+
+TODAY = ("l2", "value_iteration", "greedy")
+SHARED = ("dataset.npz", "heldout.npz", "graph.npz")
+SHARED_STAGES = ("data", "local_metric", "graph")
+
+GetConfig = Callable[[str, str], ml_collections.ConfigDict]
+
+
+def column_config(get_config: GetConfig, column: str, seed: int,
+                  overrides: tuple[str, ...]) -> ml_collections.ConfigDict:
+  """The column's pipeline config for `seed`: no baselines, no closed
+  loop, no figures (what every beyond run shares)."""
+  if column not in COLUMNS:
+    raise ValueError(f"unknown column {column!r}; one of {sorted(COLUMNS)}")
+  module, arg, column_overrides, _ = COLUMNS[column]
+  config = get_config(module, arg)
+  config.seed, config.quiet, config.figures = seed, True, False
+  config.eval.baselines = ()
+  config.eval.closed_loop_episodes = 0
+  seed_sweeps.apply_overrides(config, list(column_overrides) +
+                              list(overrides))
+  return config
+
+
+def _share(base: str, run_dir: str) -> None:
+  """Copies (hard-links where it can) the base's data, graph and local
+  metric into a new run folder, so the pipeline restores them."""
+  os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
+  for name in SHARED:
+    src, dst = os.path.join(base, name), os.path.join(run_dir, name)
+    if os.path.exists(src) and not os.path.exists(dst):
+      try:
+        os.link(src, dst)
+      except OSError:
+        shutil.copy2(src, dst)
+  src = os.path.join(base, "checkpoints", "local_metric")
+  dst = os.path.join(run_dir, "checkpoints", "local_metric")
+  if not os.path.exists(dst):
+    shutil.copytree(src, dst)
+
+
+def base_run(config, base: str, make_dataset, log) -> dict[str, float]:
+  """The shared stages of one column and seed; their timings, kept in
+  base/timings.json from the first time they ran."""
+  def run():
+    partial = pipeline.train_and_evaluate(
+        config, base, make_dataset, stop_after="graph")
+    timings = {k: partial["timings_s"][k] for k in SHARED_STAGES}
+    log(f"  base {base}: {timings}")
+    return timings
+  return files.reuse_or_run(os.path.join(base, "timings.json"), run)
+
+
+def run_combination(config, base: str, run_dir: str, make_dataset,
+                    make_heldout, head: str, objective: str,
+                    planners: tuple[str, ...],
+                    latent: int | None = None) -> dict[str, Any]:
+  """One (head, objective) Phi on the base's graph, scored by `planners`."""
+  config = ml_collections.ConfigDict(config.to_dict())
+  config.plan2vec.head, config.plan2vec.objective = head, objective
+  if latent is not None:
+    config.plan2vec.latent = latent
+  if head == "iqe" and config.plan2vec.latent % config.plan2vec.iqe_component:
+    config.plan2vec.iqe_component = config.plan2vec.latent  # one component
+  config.eval.planner = planners[0]
+  config.eval.planners = tuple(planners)
+  _share(base, run_dir)
+  return files.reuse_or_run(
+      os.path.join(run_dir, "results.json"),
+      functools.partial(pipeline.train_and_evaluate, config, run_dir,
+                        make_dataset, make_heldout=make_heldout),
+      write=False)
+
+
+def rows_of(results: dict[str, Any], column: str, seed: int, head: str,
+            objective: str, base_seconds: float,
+            latent: int) -> list[dict[str, Any]]:
+  """One row per planner of one finished run."""
+  key = COLUMNS[column][3]
+  train = base_seconds + results["timings_s"]["plan2vec"]
+  out = []
+  for planner, scores in results["planners"].items():
+    out.append(dict(column=column, head=head, objective=objective,
+                    planner=planner, seed=seed, latent=latent,
+                    success=scores[key],
+                    feasible_success=scores["feasible_success_rate"],
+                    feasible_hop_fraction=scores["feasible_hop_fraction"],
+                    path_ratio=scores["path_ratio"],
+                    seconds=round(train + scores["seconds"], 3),
+                    triangle_violation_rate=results["head"][
+                        "triangle_violation_rate"],
+                    asymmetry=results["head"]["asymmetry"]))
+  return out
+
+
+def aggregate(per_seed: list[dict[str, Any]]) -> list[dict[str, Any]]:
+  """Mean over seeds of each (column, head, objective, planner, latent):
+  the rows of beyond.json."""
+  groups: dict[tuple, list[dict[str, Any]]] = {}
+  for row in per_seed:
+    key = (row["column"], row["head"], row["objective"], row["planner"],
+           row["latent"])
+    groups.setdefault(key, []).append(row)
+  out = []
+  for (column, head, objective, planner, latent), rows in groups.items():
+    mean = lambda k, rows=rows: float(np.nanmean([r[k] for r in rows]))
+    out.append(dict(
+        column=column, head=head, objective=objective, planner=planner,
+        latent=latent, seeds=[r["seed"] for r in rows],
+        success=mean("success"), feasible_success=mean("feasible_success"),
+        success_per_seed=[r["success"] for r in rows],
+        feasible_success_per_seed=[r["feasible_success"] for r in rows],
+        feasible_hop_fraction=mean("feasible_hop_fraction"),
+        path_ratio=mean("path_ratio"), seconds=mean("seconds"),
+        triangle_violation_rate=mean("triangle_violation_rate"),
+        asymmetry=mean("asymmetry"),
+        today=(head, objective, planner) == TODAY))
+  return out
+
+
+def best_combination(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
+  """(head, objective, planner) of the highest mean feasible-only success
+  over the columns (every column must have it)."""
+  columns = {r["column"] for r in rows}
+  scores: dict[tuple, list[float]] = {}
+  for r in rows:
+    scores.setdefault((r["head"], r["objective"], r["planner"]), []).append(
+        r["feasible_success"])
+  complete = {k: float(np.mean(v)) for k, v in scores.items()
+              if len(v) == len(columns)}
+  return max(complete, key=complete.get)
+
+
+def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
+               get_config: GetConfig, make_dataset, make_heldout=None,
+               log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+  """Every column x seed x (head, objective) x planner of `sweep`
+  (experiments/configs/beyond.py), then the latent sweep of the best
+  combination; writes WORKDIR/beyond.json (rows, see `aggregate`),
+  WORKDIR/beyond_per_seed.json and WORKDIR/beyond.md, and returns the rows.
+  """
+  per_seed = []
+  default_latent = {}
+  for column in sweep.columns:
+    for seed in sweep.seeds:
+      config = column_config(get_config, column, seed, tuple(sweep.overrides))
+      default_latent[column] = config.plan2vec.latent
+      root = os.path.join(workdir, column, f"seed{seed}")
+      base = os.path.join(root, "base")
+      base_seconds = sum(base_run(config, base, make_dataset, log).values())
+      for head, objective in sweep.combinations:
+        run_dir = os.path.join(root, f"{head}-{objective}")
+        results = run_combination(config, base, run_dir, make_dataset,
+                                  make_heldout, head, objective,
+                                  tuple(sweep.planners))
+        rows = rows_of(results, column, seed, head, objective, base_seconds,
+                       config.plan2vec.latent)
+        per_seed.extend(rows)
+        log(f"{column} seed {seed} {head}-{objective}: " + ", ".join(
+            f"{r['planner']} {r['success']:.3f}/{r['feasible_success']:.3f}"
+            for r in rows))
+      _write(workdir, per_seed)
+  rows = aggregate(per_seed)
+  if sweep.latents and rows:
+    head, objective, planner = best_combination(rows)
+    log(f"latent sweep of {head}-{objective}-{planner}")
+    for column in sweep.columns:
+      for seed in sweep.latent_seeds:
+        config = column_config(get_config, column, seed,
+                               tuple(sweep.overrides))
+        root = os.path.join(workdir, column, f"seed{seed}")
+        base = os.path.join(root, "base")
+        base_seconds = sum(base_run(config, base, make_dataset, log).values())
+        for latent in sweep.latents:
+          if latent == default_latent[column]:
+            continue  # the main grid's run
+          run_dir = os.path.join(root, f"{head}-{objective}-latent{latent}")
+          results = run_combination(config, base, run_dir, make_dataset,
+                                    make_heldout, head, objective,
+                                    (planner,), latent)
+          per_seed.extend(rows_of(results, column, seed, head, objective,
+                                  base_seconds, latent))
+    rows = aggregate(per_seed)
+  _write(workdir, per_seed)
+  return rows
+
+
+def _write(workdir: str, per_seed: list[dict[str, Any]]) -> None:
+  rows = aggregate(per_seed)
+  files.write_json(os.path.join(workdir, "beyond_per_seed.json"), per_seed)
+  files.write_json(os.path.join(workdir, "beyond.json"), rows)
+  files.write_text(os.path.join(workdir, "beyond.md"), markdown(rows))
+
+
+def _fmt(v: float) -> str:
+  return "–" if v is None or not np.isfinite(v) else f"{v:.3f}"
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+  """One table per column: success, feasible-only success, path ratio and
+  seconds of every combination, today's row in bold, best feasible first."""
+  out = []
+  for column in dict.fromkeys(r["column"] for r in rows):
+    mine = sorted((r for r in rows if r["column"] == column),
+                  key=lambda r: (-r["feasible_success"], r["seconds"]))
+    out += [f"### {column}", "",
+            ("| head | objective | planner | latent | seeds | success | "
+             "feasible-only success | feasible hops | path ratio | seconds | "
+             "triangle violations | asymmetry |"),
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in mine:
+      name = f"{r['head']} | {r['objective']} | {r['planner']}"
+      if r["today"]:
+        name = f"**{r['head']}** | **{r['objective']}** | **{r['planner']}**"
+      out.append(
+          f"| {name} | {r['latent']} | {len(r['seeds'])} | "
+          f"{_fmt(r['success'])} | {_fmt(r['feasible_success'])} | "
+          f"{_fmt(r['feasible_hop_fraction'])} | {_fmt(r['path_ratio'])} | "
+          f"{r['seconds']:.0f} | {_fmt(r['triangle_violation_rate'])} | "
+          f"{_fmt(r['asymmetry'])} |")
+    out.append("")
+  return "\n".join(out)
+
+
+def read_rows(path: str) -> list[dict[str, Any]]:
+  """beyond.json's rows, checked for the stable keys."""
+  with open(path) as f:
+    rows = json.load(f)
+  need = {"column", "head", "objective", "planner", "seeds", "success",
+          "feasible_success", "seconds"}
+  if not isinstance(rows, list) or any(need - set(r) for r in rows):
+    raise ValueError(f"{path}: not a beyond.json (a list of rows with "
+                     f"{sorted(need)})")
+  return rows

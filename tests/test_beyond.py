@@ -1,0 +1,62 @@
+"""experiments.beyond: the table's rows, the shared base, resuming."""
+
+import ml_collections
+import pytest
+
+from experiments import beyond as beyond_main
+from experiments.configs import beyond as beyond_configs
+from p2v_jax.data.sources import make_dataset
+from p2v_jax.paper import beyond
+
+
+def tiny_sweep():
+  sweep = beyond_configs.get_config("smoke")
+  sweep.combinations = (("l2", "value_iteration"), ("mrn", "expectile"))
+  sweep.planners = ("greedy", "subgoal")
+  sweep.latents = ()
+  sweep.overrides = ("plan2vec.steps=100", "eval.episodes=30",
+                     "data.n_rollouts=40")
+  return sweep
+
+
+def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
+  sweep = tiny_sweep()
+  log = []
+  rows = beyond.run_beyond(sweep, str(tmp_path), beyond_main.get_config,
+                           make_dataset, log=log.append)
+  assert len(rows) == 2 * 2
+  read = beyond.read_rows(str(tmp_path / "beyond.json"))
+  assert read == rows
+  today = [r for r in rows if r["today"]]
+  assert len(today) == 1
+  assert (today[0]["head"], today[0]["objective"],
+          today[0]["planner"]) == ("l2", "value_iteration", "greedy")
+  for r in rows:
+    assert 0.0 <= r["feasible_success"] <= r["success"] <= 1.0
+    assert r["seeds"] == [0] and r["seconds"] > 0
+  mrn = [r for r in rows if r["head"] == "mrn"]
+  assert all(r["asymmetry"] > 0 for r in mrn)
+  # the local metric and graph trained once, shared by both runs
+  seed_dir = tmp_path / "c_maze_state_smoke" / "seed0"
+  base_graph = (seed_dir / "base" / "graph.npz").stat()
+  for combo in ("l2-value_iteration", "mrn-expectile"):
+    assert (seed_dir / combo / "graph.npz").stat().st_ino == base_graph.st_ino
+  results = seed_dir / "mrn-expectile" / "results.json"
+  stamp = results.stat().st_mtime_ns
+  again = beyond.run_beyond(sweep, str(tmp_path), beyond_main.get_config,
+                            make_dataset, log=log.append)
+  assert again == rows
+  assert results.stat().st_mtime_ns == stamp  # read back, not rerun
+  assert "### c_maze_state_smoke" in (tmp_path / "beyond.md").read_text()
+
+
+def test_bad_beyond_input_is_refused(tmp_path):
+  with pytest.raises(ValueError, match="unknown column"):
+    beyond.column_config(beyond_main.get_config, "mars", 0, ())
+  path = tmp_path / "beyond.json"
+  path.write_text('[{"column": "x"}]')
+  with pytest.raises(ValueError, match="not a beyond.json"):
+    beyond.read_rows(str(path))
+  with pytest.raises(ValueError, match="smoke"):
+    beyond_configs.get_config("big")
+  assert isinstance(beyond_configs.get_config(), ml_collections.ConfigDict)
