@@ -34,15 +34,22 @@ import numpy as np
 import scipy.sparse.csgraph
 
 from p2v_jax import graph as graph_lib
+from p2v_jax import heads
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import nets
 from p2v_jax import plan2vec as p2v_lib
+from p2v_jax import planners as planners_lib
 from p2v_jax.agent_plans import (  # noqa: F401  (re-exported: agent.next_hops, ...)
     _hops_toward, costs_to_go, largest_component, lookahead_edges,
     next_hops, without_edges)
 from p2v_jax.graph import Graph
 
 MODES = ("greedy", "plan", "greedy_then_plan")
+# how a hop is chosen off the plan (greedy mode, and where a plan has no
+# path): p2v_jax/planners.py's choices; "plan" mode is the graph search
+# (Dijkstra's least-cost paths, which A* with a consistent heuristic
+# returns too)
+HOP_PLANNERS = ("greedy", "lookahead", "subgoal")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +93,16 @@ class Agent:
   # scores it within this of the closest candidate (0: off), so two nodes
   # it cannot tell apart do not take turns being "here"
   stay_margin: float = 0.0
+  # the hop off the plan (HOP_PLANNERS), its lookahead depth, and the head
+  # every Phi cost is read through (heads.py; static under jit)
+  planner: str = "greedy"
+  planner_depth: int = 2
+  distance: Any = heads.l2
+
+  def __post_init__(self):
+    if self.planner not in HOP_PLANNERS:
+      raise ValueError(f"agent.planner must be one of {HOP_PLANNERS}, got "
+                       f"{self.planner!r}")
 
   def localise(self, obs: np.ndarray) -> np.ndarray:
     """Nodes the observations [B, D] are at: int32 [B]."""
@@ -131,7 +148,9 @@ class Agent:
         prefilter=self.prefilter, stay_margin=self.stay_margin, lookahead=self.lookahead,
         full_speed=self.full_speed, reach_score=self.reach_score,
         waypoint_score=self.waypoint_score,
-        margin=self.margin if cost_to_go is not None else 0.0)
+        margin=self.margin if cost_to_go is not None else 0.0,
+        planner=self.planner, planner_depth=self.planner_depth,
+        distance=self.distance)
     return jax.device_get(out)
 
 
@@ -333,26 +352,50 @@ def _localise(metric, phi_net, lm_params, phi_params, node_obs, node_emb,
 
 
 def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
-               goal_emb: jax.Array) -> jax.Array:
+               goal_emb: jax.Array,
+               distance: heads.Distance = heads.l2) -> jax.Array:
   """One agent: the neighbour of `node` [] nearest the goal in Phi, or
   `node` itself if none is nearer. goal_emb [d]."""
   cand = jnp.concatenate([node[None], graph.idx[node]])
   mask = jnp.concatenate([jnp.ones((1,), bool), graph.mask[node]])
-  cost = p2v_lib.safe_norm(node_emb[cand] - goal_emb[None])
+  cost = heads.to_goal(distance, node_emb[cand], goal_emb)
   return p2v_lib.greedy_step(cand, mask, cost)
+
+
+def off_plan_hop(planner: str, graph: Graph, node_emb: jax.Array,
+                 node: jax.Array, goal_node: jax.Array, goal_emb: jax.Array,
+                 distance: heads.Distance, depth: int) -> jax.Array:
+  """One agent's hop from `node` [] toward the goal by `planner`
+  (HOP_PLANNERS): `greedy_hop`, or planners.py's lookahead / subgoal
+  choice on the goal's costs d(Phi(n), goal) of every node."""
+  if planner == "greedy":
+    return greedy_hop(graph, node_emb, node, goal_emb, distance)
+  to_goal = heads.to_goal(distance, node_emb, goal_emb)
+  if planner == "lookahead":
+    return planners_lib.lookahead_choice(graph, node_emb, node, goal_node,
+                                         to_goal, distance=distance,
+                                         depth=depth)
+  return planners_lib.subgoal_step(graph, node_emb, node, goal_node, to_goal,
+                                   distance=distance)
 
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
-    "full_speed", "margin", "reach_score", "waypoint_score", "stay_margin"))
+    "full_speed", "margin", "reach_score", "waypoint_score", "stay_margin",
+    "planner", "planner_depth", "distance"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
                homing=None, held=None, prev_node=None, *, prefilter: int,
                lookahead: int, full_speed: bool = False, margin: float = 0.0,
                reach_score: float = 0.5, waypoint_score: float = 0.0,
-               stay_margin: float = 0.0):
+               stay_margin: float = 0.0, planner: str = "greedy",
+               planner_depth: int = 2,
+               distance: heads.Distance = heads.l2):
   """One closed-loop step for B episodes.
+
+  Off the plan (greedy mode, or no path) each hop is `planner`'s
+  (`off_plan_hop`), every Phi cost read through `distance`.
 
   The waypoint is `lookahead` hops along the way to the goal; with
   `waypoint_score` > 0, the furthest of those hops that the local metric
@@ -386,8 +429,9 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
     waypoint float32 [B, D]; reached bool [B] (the waypoint is the goal);
-    renewed bool [B] (a new waypoint was chosen this step); phi_to_goal float32 [B] (||Phi(node) -
-    Phi(goal node)||, for stall detection).
+    renewed bool [B] (a new waypoint was chosen this step); phi_to_goal
+    float32 [B] (d(Phi(node), Phi(goal node)) by the head, for stall
+    detection).
   """
   obs_emb = _phi(phi_net, phi_params, obs)
   node = localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,
@@ -399,7 +443,8 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
     def hop(carry, _):
       w, reached = carry
       planned = table[w]
-      greedy = greedy_hop(graph, node_emb, w, goal_e)
+      greedy = off_plan_hop(planner, graph, node_emb, w, goal, goal_e,
+                            distance, planner_depth)
       nxt = jnp.where(plan & (planned >= 0), planned, greedy)
       reached = reached | (nxt == goal)
       return (nxt, reached), (nxt, reached)
@@ -435,4 +480,4 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   action = jnp.clip(action, -1.0, 1.0)
   return dict(action=action, node=node, waypoint=waypoint, reached=reached,
               renewed=renewed,
-              phi_to_goal=p2v_lib.safe_norm(node_emb[node] - goal_emb))
+              phi_to_goal=jax.vmap(distance)(node_emb[node], goal_emb))

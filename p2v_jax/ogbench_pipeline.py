@@ -40,6 +40,7 @@ from p2v_jax import agent as agent_lib
 from p2v_jax import candidates as candidates_lib
 from p2v_jax import controller as controller_lib
 from p2v_jax import files
+from p2v_jax import heads
 from p2v_jax import graph as graph_lib
 from p2v_jax import models
 from p2v_jax import neighbors as nbr_lib
@@ -56,7 +57,7 @@ from p2v_jax.metric_writer import CompileStats, MetricWriter
 TUNABLE = ("agent.mode", "agent.prefilter", "agent.lookahead",
            "agent.patience", "agent.full_speed", "agent.margin",
            "agent.commit_to_goal", "agent.hold_steps", "agent.prune_after",
-           "eval.validation_episodes", "eval.validation_seed",
+           "agent.planner", "agent.planner_depth", "eval.validation_episodes", "eval.validation_seed",
            "eval.validation_modes", "eval.validation_goals",
            "eval.validation_min_fraction")
 
@@ -200,7 +201,10 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       full_speed=config.agent.full_speed, margin=config.agent.margin,
       commit_to_goal=config.agent.commit_to_goal,
       hold_steps=config.agent.hold_steps,
-      prune_after=config.agent.prune_after)
+      prune_after=config.agent.prune_after,
+      planner=config.agent.get("planner", "greedy"),
+      planner_depth=config.agent.get("planner_depth", 2),
+      distance=heads.from_config(config.plan2vec))
 
 
 def dense_path(config) -> str:

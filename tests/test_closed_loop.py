@@ -13,7 +13,9 @@ from data_gen import navigation
 from experiments.configs import nav
 from p2v_jax import controller as controller_lib
 from p2v_jax import graph as graph_lib
+from p2v_jax import heads
 from p2v_jax import models
+from p2v_jax import planners
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax import agent as agent_lib
 from p2v_jax.agent import Agent
@@ -276,3 +278,38 @@ def test_controller_checkpoint_is_kept_per_setting(tmp_path):
   assert not np.array_equal(fit(2), first)
   np.testing.assert_array_equal(fit(3), first)  # restored, not refitted
   assert not np.array_equal(fit(3, steps=100), first)  # resumed further
+
+
+@pytest.mark.parametrize("planner,head", [("lookahead", "l2"),
+                                          ("subgoal", "mrn")])
+def test_closed_loop_with_other_planners_and_heads(open_room_agent, planner,
+                                                   head):
+  """The agent's off-plan hop by another planner, through another head:
+  episodes run, the one that starts inside its goal succeeds at once, and
+  the hop is the planner's own choice."""
+  _, agent = open_room_agent
+  other = dataclasses.replace(agent, planner=planner,
+                              distance=heads.get(head))
+  env = nav_env.NavEnv("open_room", 3, seed=0)
+  starts = np.array([[-0.15, -0.15], [0.1, 0.0], [0.0, 0.0]])
+  goals = np.array([[-0.05, -0.15], [0.1, 0.1], [0.01, 0.0]])
+  out = closed_loop.run_episodes(env, other, starts, goals, max_steps=20,
+                                 action_set=navigation.ACTION_SET)
+  assert out["success"][2] and out["steps"][2] == 0
+  assert out["success"].shape == (3,) and np.all(out["steps"] <= 20)
+  node, goal = jnp.asarray(5), jnp.asarray(70)
+  distance = heads.get(head)
+  hop = agent_lib.off_plan_hop(planner, agent.graph, agent.node_emb, node,
+                               goal, agent.node_emb[70], distance, 2)
+  to_goal = heads.to_goal(distance, agent.node_emb, agent.node_emb[70])
+  if planner == "lookahead":
+    want = planners.lookahead_choice(agent.graph, agent.node_emb, node, goal,
+                                     to_goal, distance=distance, depth=2)
+  else:
+    want = planners.subgoal_step(agent.graph, agent.node_emb, node, goal,
+                                 to_goal, distance=distance)
+  assert int(hop) == int(want)
+  assert int(hop) in set(np.asarray(agent.graph.idx[5])[
+      np.asarray(agent.graph.mask[5])].tolist())
+  with pytest.raises(ValueError, match="agent.planner"):
+    dataclasses.replace(agent, planner="dijkstra")

@@ -160,6 +160,10 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # stalled this many steps: stop trusting the node and the edges toward
   # the waypoint, replan (agent.EpisodePlans; 0: never)
   c.agent.prune_after = 0
+  # the hop off the plan (greedy mode): greedy | lookahead | subgoal
+  # (p2v_jax/planners.py), lookahead's depth in hops
+  c.agent.planner = "greedy"
+  c.agent.planner_depth = 2
   # practice episodes before the evaluation (0: none): each drops the edges
   # it gets stuck on for `practice_prune_after` steps, and the evaluated
   # agent plans on the graph without the union of them (closed_loop.practice)

@@ -89,6 +89,10 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
   # a plan whose cost-to-go sets no new low for this many steps drops the
   # edges it is stuck on, for that episode only, and replans (0: never)
   c.agent.prune_after = 0
+  # the hop off the plan (greedy mode): greedy | lookahead | subgoal
+  # (p2v_jax/planners.py), lookahead's depth in hops
+  c.agent.planner = "greedy"
+  c.agent.planner_depth = 2
 
   c.eval = ml_collections.ConfigDict()
   c.eval.episodes_per_task = 20  # OGBench's default (its paper runs use 50)

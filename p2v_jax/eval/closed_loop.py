@@ -35,6 +35,7 @@ import numpy as np
 
 from p2v_jax import agent as agent_lib
 from p2v_jax import files
+from p2v_jax import heads
 from p2v_jax import controller as controller_lib
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import models
@@ -136,7 +137,9 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       margin=a.margin, commit_to_goal=a.commit_to_goal,
       hold_steps=a.hold_steps, reach_score=a.reach_score,
       waypoint_score=a.waypoint_score, prune_after=a.prune_after,
-      stay_margin=a.stay_margin)
+      stay_margin=a.stay_margin, planner=a.get("planner", "greedy"),
+      planner_depth=a.get("planner_depth", 2),
+      distance=heads.from_config(config.plan2vec))
 
 
 @functools.partial(jax.jit, static_argnames=("metric",))
