@@ -5,7 +5,10 @@ r"""Heads x objectives x planners on the hard columns, one table.
   python -m experiments.beyond --workdir=/tmp/beyond_smoke \
       --config=experiments/configs/beyond.py:smoke
 
-Resumable (finished runs are read back). Writes WORKDIR/beyond.json (rows
+  python -m experiments.beyond --workdir=DIR --merge=DIR_A,DIR_B
+
+Resumable (finished runs are read back); --merge makes one table of
+several folders' finished rows. Writes WORKDIR/beyond.json (rows
 {"column", "head", "objective", "planner", "seeds", "success",
 "feasible_success", "seconds", ...}; today's method is l2 +
 value_iteration + greedy), beyond_per_seed.json and beyond.md.
@@ -27,6 +30,9 @@ _CONFIG = config_flags.DEFINE_config_file(
     "config", os.path.join(os.path.dirname(__file__), "configs", "beyond.py"),
     "Config file (default experiments/configs/beyond.py).", lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder.")
+_MERGE = flags.DEFINE_list(
+    "merge", [], "Beyond folders whose finished rows make WORKDIR's table "
+    "(nothing is run).")
 flags.mark_flags_as_required(["workdir"])
 
 
@@ -38,9 +44,12 @@ def get_config(module: str, arg: str):
 def main(argv):
   del argv
   logging.set_verbosity(logging.WARNING)
-  rows = beyond.run_beyond(_CONFIG.value, _WORKDIR.value, get_config,
-                           make_dataset, make_heldout,
-                           log=functools.partial(print, flush=True))
+  if _MERGE.value:
+    rows = beyond.merge(_WORKDIR.value, _MERGE.value)
+  else:
+    rows = beyond.run_beyond(_CONFIG.value, _WORKDIR.value, get_config,
+                             make_dataset, make_heldout,
+                             log=functools.partial(print, flush=True))
   print(beyond.markdown(rows))
   return 0
 

@@ -48,6 +48,16 @@ def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
   assert again == rows
   assert results.stat().st_mtime_ns == stamp  # read back, not rerun
   assert "### c_maze_state_smoke" in (tmp_path / "beyond.md").read_text()
+  # one table from several folders; the verdict against today's row
+  merged = beyond.merge(str(tmp_path / "merged"), [str(tmp_path)])
+  assert merged == rows
+  (verdict,) = beyond.verdict(rows)
+  best = max(r["feasible_success"] for r in rows)
+  assert verdict["best_feasible_success"] == best
+  assert verdict["gain_points"] == round(
+      100 * (best - today[0]["feasible_success"]), 1)
+  with pytest.raises(ValueError, match="missing"):
+    beyond.merge(str(tmp_path / "m2"), [str(tmp_path / "nothing")])
 
 
 def test_bad_beyond_input_is_refused(tmp_path):

@@ -226,6 +226,21 @@ def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
   return rows
 
 
+def merge(workdir: str, sources: list[str]) -> list[dict[str, Any]]:
+  """One table from finished (or partly finished) beyond folders: their
+  beyond_per_seed.json rows, concatenated, written to WORKDIR as by
+  `run_beyond` (the runs stay where they are)."""
+  per_seed = []
+  for source in sources:
+    path = os.path.join(source, "beyond_per_seed.json")
+    if not os.path.exists(path):
+      raise ValueError(f"{path}: missing (not a beyond folder, or no seed "
+                       "finished yet)")
+    per_seed.extend(files.read_json(path))
+  _write(workdir, per_seed)
+  return aggregate(per_seed)
+
+
 def _write(workdir: str, per_seed: list[dict[str, Any]]) -> None:
   rows = aggregate(per_seed)
   files.write_json(os.path.join(workdir, "beyond_per_seed.json"), per_seed)
@@ -237,10 +252,51 @@ def _fmt(v: float) -> str:
   return "–" if v is None or not np.isfinite(v) else f"{v:.3f}"
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-  """One table per column: success, feasible-only success, path ratio and
-  seconds of every combination, today's row in bold, best feasible first."""
+def verdict(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+  """Per column: today's row against the row of highest feasible-only
+  success at the default latent (ties: the faster), the gain in points and
+  the wall-time ratio."""
   out = []
+  for column in dict.fromkeys(r["column"] for r in rows):
+    mine = [r for r in rows if r["column"] == column]
+    today = [r for r in mine if r["today"]]
+    if not today:
+      continue
+    today = today[0]
+    main = [r for r in mine if r["latent"] == today["latent"]]
+    best = min(main, key=lambda r: (-r["feasible_success"], r["seconds"]))
+    out.append(dict(
+        column=column, seeds=today["seeds"],
+        today_success=today["success"],
+        today_feasible_success=today["feasible_success"],
+        today_seconds=today["seconds"],
+        best=dict(head=best["head"], objective=best["objective"],
+                  planner=best["planner"]),
+        best_success=best["success"],
+        best_feasible_success=best["feasible_success"],
+        best_seconds=best["seconds"],
+        gain_points=round(100 * (best["feasible_success"]
+                                 - today["feasible_success"]), 1),
+        seconds_ratio=round(best["seconds"] / today["seconds"], 2)))
+  return out
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+  """The verdict per column, then one table per column: success,
+  feasible-only success, path ratio and seconds of every combination,
+  today's row in bold, best feasible first."""
+  out = [("| column | seeds | today: success / feasible-only | best "
+          "(head, objective, planner) | its success / feasible-only | gain "
+          "(points) | wall-time ratio |"), "|---|---|---|---|---|---|---|"]
+  for v in verdict(rows):
+    b = v["best"]
+    out.append(
+        f"| {v['column']} | {len(v['seeds'])} | "
+        f"{_fmt(v['today_success'])} / {_fmt(v['today_feasible_success'])} | "
+        f"{b['head']}, {b['objective']}, {b['planner']} | "
+        f"{_fmt(v['best_success'])} / {_fmt(v['best_feasible_success'])} | "
+        f"{v['gain_points']:+.1f} | {v['seconds_ratio']:.2f} |")
+  out.append("")
   for column in dict.fromkeys(r["column"] for r in rows):
     mine = sorted((r for r in rows if r["column"] == column),
                   key=lambda r: (-r["feasible_success"], r["seconds"]))
