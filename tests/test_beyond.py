@@ -50,7 +50,8 @@ def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
   assert "### c_maze_state_smoke" in (tmp_path / "beyond.md").read_text()
   # one table from several folders; the verdict against today's row
   merged = beyond.merge(str(tmp_path / "merged"), [str(tmp_path)])
-  assert merged == rows
+  key = lambda r: (r["head"], r["objective"], r["planner"])
+  assert sorted(merged, key=key) == sorted(rows, key=key)
   (verdict,) = beyond.verdict(rows)
   best = max(r["feasible_success"] for r in rows)
   assert verdict["best_feasible_success"] == best

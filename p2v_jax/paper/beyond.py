@@ -36,7 +36,7 @@ COLUMNS = {
     "streetlearn_medium": ("streetlearn", "medium", (), "success_rate"),
     "rope": ("rope", "", (), "success_rate"),
     "image_1000_heldout": ("nav", "c_maze_image", ("data.n_rollouts=100",),
-                           "heldout_success_rate"),
+                           "success_rate"),
     "c_maze_state_smoke": ("nav", "c_maze_state,smoke", (), "success_rate"),
 }
 
@@ -127,6 +127,7 @@ def rows_of(results: dict[str, Any], column: str, seed: int, head: str,
                     feasible_success=scores["feasible_success_rate"],
                     feasible_hop_fraction=scores["feasible_hop_fraction"],
                     path_ratio=scores["path_ratio"],
+                    heldout_success=scores.get("heldout_success_rate"),
                     seconds=round(train + scores["seconds"], 3),
                     triangle_violation_rate=results["head"][
                         "triangle_violation_rate"],
@@ -144,7 +145,7 @@ def aggregate(per_seed: list[dict[str, Any]]) -> list[dict[str, Any]]:
     groups.setdefault(key, []).append(row)
   out = []
   for (column, head, objective, planner, latent), rows in groups.items():
-    mean = lambda k, rows=rows: float(np.nanmean([r[k] for r in rows]))
+    mean = lambda k, rows=rows: _mean([r[k] for r in rows])
     out.append(dict(
         column=column, head=head, objective=objective, planner=planner,
         latent=latent, seeds=[r["seed"] for r in rows],
@@ -153,10 +154,17 @@ def aggregate(per_seed: list[dict[str, Any]]) -> list[dict[str, Any]]:
         feasible_success_per_seed=[r["feasible_success"] for r in rows],
         feasible_hop_fraction=mean("feasible_hop_fraction"),
         path_ratio=mean("path_ratio"), seconds=mean("seconds"),
+        heldout_success=mean("heldout_success"),
         triangle_violation_rate=mean("triangle_violation_rate"),
         asymmetry=mean("asymmetry"),
         today=(head, objective, planner) == TODAY))
   return out
+
+
+def _mean(values: list) -> float | None:
+  """The mean of the finite values; None (JSON null) when there are none."""
+  finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+  return float(np.mean(finite)) if finite else None
 
 
 def best_combination(rows: list[dict[str, Any]]) -> tuple[str, str, str]:
@@ -227,16 +235,35 @@ def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
 
 
 def merge(workdir: str, sources: list[str]) -> list[dict[str, Any]]:
-  """One table from finished (or partly finished) beyond folders: their
-  beyond_per_seed.json rows, concatenated, written to WORKDIR as by
-  `run_beyond` (the runs stay where they are)."""
+  """One table from finished (or partly finished) beyond folders: every
+  finished run under SOURCE/<column>/seed<k>/ read back (its results.json
+  and its base's timings.json) and written to WORKDIR as by `run_beyond`;
+  nothing is run."""
   per_seed = []
   for source in sources:
-    path = os.path.join(source, "beyond_per_seed.json")
-    if not os.path.exists(path):
-      raise ValueError(f"{path}: missing (not a beyond folder, or no seed "
-                       "finished yet)")
-    per_seed.extend(files.read_json(path))
+    if not os.path.isdir(source):
+      raise ValueError(f"{source}: missing (not a beyond folder)")
+    for column in sorted(os.listdir(source)):
+      if column not in COLUMNS:
+        continue
+      for seed_dir in sorted(os.listdir(os.path.join(source, column))):
+        root = os.path.join(source, column, seed_dir)
+        timings = os.path.join(root, "base", "timings.json")
+        if not os.path.exists(timings):
+          continue
+        base_seconds = sum(files.read_json(timings).values())
+        for run in sorted(os.listdir(root)):
+          path = os.path.join(root, run, "results.json")
+          if run == "base" or not os.path.exists(path):
+            continue
+          results = files.read_json(path)
+          c = results["config"]
+          per_seed.extend(rows_of(
+              results, column, c["seed"], c["plan2vec"]["head"],
+              c["plan2vec"]["objective"], base_seconds,
+              c["plan2vec"]["latent"]))
+  if not per_seed:
+    raise ValueError(f"no finished beyond run under {sources}")
   _write(workdir, per_seed)
   return aggregate(per_seed)
 
