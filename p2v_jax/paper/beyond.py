@@ -37,6 +37,7 @@ COLUMNS = {
     "rope": ("rope", "", (), "success_rate"),
     "image_1000_heldout": ("nav", "c_maze_image", ("data.n_rollouts=100",),
                            "success_rate"),
+    "four_rooms_image": ("nav", "four_rooms_image", (), "success_rate"),
     "c_maze_state_smoke": ("nav", "c_maze_state,smoke", (), "success_rate"),
 }
 
