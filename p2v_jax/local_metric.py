@@ -22,7 +22,7 @@ from p2v_jax import training
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.nets import Network
 
-LOSS_TYPES = ("smooth_l1", "l2", "nce")
+LOSS_TYPES = ("smooth_l1", "l2", "nce", "infonce")
 
 
 def smooth_l1_loss(score: jax.Array, label: jax.Array) -> jax.Array:
@@ -47,12 +47,28 @@ def nce_loss(logit: jax.Array, label: jax.Array) -> jax.Array:
   return optax.sigmoid_binary_cross_entropy(logit, near)
 
 
+def infonce_loss(logits: jax.Array) -> jax.Array:
+  """The paper's Eq. (1) with in-batch negatives, for one anchor: logits
+  [M] (-energy) of the anchor against the M positives of the batch, its
+  own first (row i of the [M, M] matrix rolled so the diagonal leads):
+  -log exp(l_0) / sum_j exp(l_j)."""
+  if logits.ndim != 1:
+    raise ValueError(f"expected logits [M], got {logits.shape}")
+  return jax.nn.logsumexp(logits) - logits[0]
+
+
 @dataclasses.dataclass(frozen=True)
 class LocalMetric:
   """A local-metric network plus its loss type; all methods are pure.
 
   For `nce` the network outputs a logit of "near" and the score is
   2 * sigmoid(-logit), so scores live on the same 0..2 scale in all modes.
+  For `infonce` the network outputs an energy e (f(x, c) = exp(-e) in the
+  paper's Eq. (1)) and the score is 2 * sigmoid(e); it trains on the
+  batch's k-step pairs only, each anchor's positive against the other
+  anchors' positives. Its energies carry no absolute level, so its scores
+  rank pairs but do not say "one step": build its graph by rank
+  (`graph.radius` 2, the `num_neighbors` best) rather than by a radius.
   """
 
   net: Network
@@ -64,6 +80,8 @@ class LocalMetric:
                        f"{self.loss_type!r}")
 
   def _to_score(self, raw: jax.Array) -> jax.Array:
+    if self.loss_type == "infonce":
+      return 2.0 * jax.nn.sigmoid(raw)
     if self.loss_type == "nce":
       return 2.0 * jax.nn.sigmoid(-raw)
     return raw
@@ -87,6 +105,8 @@ class LocalMetric:
     return self.net.bind(params).pair_flops()
 
   def example_loss(self, raw: jax.Array, label: jax.Array) -> jax.Array:
+    if self.loss_type == "infonce":
+      raise ValueError("infonce has no per-pair loss (batch_infonce_loss)")
     fn = dict(smooth_l1=smooth_l1_loss, l2=l2_loss, nce=nce_loss)
     return fn[self.loss_type](raw, label)
 
@@ -177,6 +197,25 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation
   return training.init_state(params, optimizer)
 
 
+def batch_infonce_loss(metric: LocalMetric, params, obs_a: jax.Array,
+                       obs_b: jax.Array, batch_size: int) -> jax.Array:
+  """Eq. (1) over the k-step pairs of a `sample_pairs` batch (its middle
+  half): every anchor against every positive of the batch through the
+  metric's encode / combine, [M, M] logits (-energy), the diagonal the
+  target. The stacked image metric scores the M^2 pairs in full."""
+  lo = batch_size // 4
+  hi = lo + batch_size // 2
+  model = metric.net.bind(params)
+  query = model.encode(obs_a[lo:hi])
+  key = model.encode(obs_b[lo:hi])
+  # encode gives (query part, key part); energies of every anchor i
+  # against every positive j, logits = -energy
+  logits = -model.combine(query[0][:, None], key[1][None])
+  m = logits.shape[0]
+  rolled = jax.vmap(jnp.roll)(logits, -jnp.arange(m))  # own positive first
+  return jnp.mean(jax.vmap(infonce_loss)(rolled))
+
+
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
                      batch_size: int, steps_per_call: int, seed: int,
@@ -196,6 +235,8 @@ def make_train_chunk(metric: LocalMetric,
   base_key = jax.random.key(seed)
 
   def loss_fn(params, obs_a, obs_b, label):
+    if metric.loss_type == "infonce":
+      return batch_infonce_loss(metric, params, obs_a, obs_b, batch_size)
     raw = metric.raw(params, obs_a, obs_b)
     return jnp.mean(jax.vmap(metric.example_loss)(raw, label))
 

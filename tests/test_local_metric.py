@@ -298,3 +298,53 @@ def test_normalizer_with_vector_statistics_under_strict_ranks():
     outs.append(net.bind(params)(jnp.asarray(obs), jnp.asarray(obs[::-1])))
   assert outs[0].shape == (6,)
   np.testing.assert_allclose(outs[0], outs[1], rtol=1e-5, atol=1e-6)
+
+
+def test_infonce_by_hand():
+  logits = jnp.array([2.0, 0.0, 0.0])
+  np.testing.assert_allclose(float(lm.infonce_loss(logits)),
+                             np.log(np.exp(2.0) + 2.0) - 2.0, rtol=1e-6)
+  with pytest.raises(ValueError, match="logits"):
+    lm.infonce_loss(jnp.zeros((2, 2)))
+
+
+def test_batch_infonce_against_every_pair_scored_in_full():
+  """The encode / combine matrix equals scoring all M^2 pairs one by one."""
+  ds = chain_dataset()
+  metric, params = make_metric(ds.obs, loss_type="infonce")
+  rng = np.random.default_rng(0)
+  batch = 16  # its middle half, 8 pairs, are the k-step positives
+  a = jnp.asarray(ds.obs[rng.integers(0, len(ds.obs), batch)])
+  b = jnp.asarray(ds.obs[rng.integers(0, len(ds.obs), batch)])
+  got = float(lm.batch_infonce_loss(metric, params, a, b, batch))
+  anchors, positives = a[4:12], b[4:12]
+  energy = np.array([[float(metric.raw(params, anchors[i:i + 1],
+                                       positives[j:j + 1])[0])
+                      for j in range(8)] for i in range(8)])
+  logits = -energy
+  want = np.mean([np.log(np.exp(logits[i]).sum()) - logits[i, i]
+                  for i in range(8)])
+  np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_infonce_training_ranks_near_pairs_first():
+  ds = chain_dataset()
+  tables = pairs_lib.build_pair_tables(ds, np.unique(ds.traj_id))
+  data = lm.PairData.from_tables(ds.obs, tables)
+  metric, params = make_metric(ds.obs, loss_type="infonce")
+  optimizer = optax.adam(3e-3)
+  chunk = lm.make_train_chunk(metric, optimizer, batch_size=64,
+                              steps_per_call=100, seed=0)
+  state = lm.init_state(params, optimizer)
+  for _ in range(3):
+    state, metrics = chunk(state, data)
+  assert np.isfinite(float(metrics["local_metric/loss"]))
+  first, second, label = lm.sample_pairs(jax.random.key(7), data, 256)
+  scores = np.asarray(metric.scores(state.params, data.obs[first],
+                                    data.obs[second]))
+  label = np.asarray(label)
+  near = scores[(label > 0) & (label < 2)]
+  far = scores[label == 2]
+  assert near.mean() < far.mean() and ((0 <= scores) & (scores <= 2)).all()
+  with pytest.raises(ValueError, match="per-pair"):
+    metric.example_loss(jnp.array(0.0), jnp.array(1.0))

@@ -43,7 +43,7 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.data.seed = -1  # -1: use `seed`
 
   c.local_metric = ml_collections.ConfigDict()
-  c.local_metric.loss = "smooth_l1"  # or "l2", "nce"
+  c.local_metric.loss = "smooth_l1"  # or "l2", "nce", "infonce"
   c.local_metric.max_k = 1
   c.local_metric.embed = 64
   c.local_metric.hidden = (64, 64, 64)
