@@ -282,8 +282,8 @@ def _fmt(v: float) -> str:
 
 def verdict(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
   """Per column: today's row against the row of highest feasible-only
-  success at the default latent (ties: the faster), the gain in points and
-  the wall-time ratio."""
+  success at the default latent over the same seeds (ties: the faster),
+  the gain in points and the wall-time ratio."""
   out = []
   for column in dict.fromkeys(r["column"] for r in rows):
     mine = [r for r in rows if r["column"] == column]
@@ -291,7 +291,9 @@ def verdict(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if not today:
       continue
     today = today[0]
-    main = [r for r in mine if r["latent"] == today["latent"]]
+    # the same latent and the same seeds as today's row
+    main = [r for r in mine if r["latent"] == today["latent"]
+            and sorted(r["seeds"]) == sorted(today["seeds"])]
     best = min(main, key=lambda r: (-r["feasible_success"], r["seconds"]))
     out.append(dict(
         column=column, seeds=today["seeds"],
