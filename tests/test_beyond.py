@@ -19,6 +19,7 @@ def tiny_sweep():
   return sweep
 
 
+@pytest.mark.slow
 def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
   sweep = tiny_sweep()
   log = []
