@@ -33,30 +33,11 @@ from p2v_jax.nets import Network
 safe_norm = heads.safe_norm  # re-exported: the L2 head's norm
 
 
-def bellman_target(target_nbr_emb: jax.Array, target_goal_emb: jax.Array,
-                   edge_cost: jax.Array, edge_mask: jax.Array,
-                   at_goal: jax.Array,
-                   distance: heads.Distance = heads.l2) -> jax.Array:
-  """Optimality backup for one (x, g): min over x's K neighbours of
-  cost(x, n) + d_target(n, g); `objectives.value_iteration_target`.
-
-  Args:
-    target_nbr_emb: [K, d] target-network embeddings of x's neighbours.
-    target_goal_emb: [d] target-network embedding of g.
-    edge_cost: [K] learned step costs cost(x, n).
-    edge_mask: [K] which neighbour slots are real edges.
-    at_goal: [] bool, x is g (then the target is 0).
-
-  Returns:
-    [] the target, under stop_gradient. A node with no valid edge gets
-    +inf, which `bellman_residual` treats as "no update".
-  """
-  if (target_nbr_emb.ndim, target_goal_emb.ndim, edge_cost.ndim,
-      edge_mask.ndim, at_goal.ndim) != (2, 1, 1, 1, 0):
-    raise ValueError("bellman_target expects ranks [K,d], [d], [K], [K], []")
-  return objectives.value_iteration_target(
-      target_nbr_emb, target_goal_emb, edge_cost, edge_mask, at_goal,
-      distance)
+# The optimality backup for one (x, g), min over x's K neighbours of
+# cost(x, n) + d_target(n, g): Plan2Vec's target (ranks [K, d], [d], [K],
+# [K], [] -> [], under stop_gradient; +inf, "no update", for a node with no
+# valid edge).
+bellman_target = objectives.value_iteration_target
 
 
 def bellman_residual(x_emb: jax.Array, goal_emb: jax.Array,

@@ -219,11 +219,7 @@ def subgoal_walks(graph: Graph, node_emb: jax.Array, starts: jax.Array,
                      goal_costs(node_emb, goal_emb, distance), horizon)
 
 
-@functools.partial(jax.jit, static_argnames=("distance",))
-def _node_goal_costs(node_emb: jax.Array, goal_emb: jax.Array, *,
-                     distance: heads.Distance) -> jax.Array:
-  """d(Phi(n), goal_emb) for every node: [N]."""
-  return heads.to_goal(distance, node_emb, goal_emb)
+_goal_costs = jax.jit(goal_costs, static_argnames=("distance",))
 
 
 def astar_walks(graph: Graph, node_emb: jax.Array, starts: np.ndarray,
@@ -242,10 +238,11 @@ def astar_walks(graph: Graph, node_emb: jax.Array, starts: np.ndarray,
   csr = graph_search.Csr.from_graph(graph)
   starts, goal_nodes = np.asarray(starts), np.asarray(goal_nodes)
   walks = np.empty((len(starts), horizon + 1), np.int32)
+  heuristics = np.asarray(_goal_costs(node_emb, goal_emb, distance=distance),
+                          np.float64)  # [P, N], one device call
   for p, (start, goal) in enumerate(zip(starts.tolist(),
                                         goal_nodes.tolist())):
-    h = np.asarray(_node_goal_costs(node_emb, goal_emb[p],
-                                    distance=distance), np.float64)
+    h = heuristics[p]
     if goal < 0:
       goal = int(np.argmin(h))
       h = h - h[goal]

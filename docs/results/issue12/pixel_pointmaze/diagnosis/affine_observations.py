@@ -12,30 +12,55 @@ from p2v_jax import ogbench_pipeline as op
 from p2v_jax.eval import ogbench_eval
 from p2v_jax.data import pixel_keypoints
 import ml_collections
-wd = sys.argv[1]
-with open(wd + "/config.json") as f:
-  config = ml_collections.ConfigDict(json.load(f))
-trained = op.train(config, wd)
-if len(sys.argv) > 2:
-  frames, data = pixel_keypoints.load_frames(sys.argv[2])
-  kp = pixel_keypoints.ForegroundKeypoints.fit(frames, seed=0)(frames)
-else:
-  frames, data = pixel_keypoints.load_frames(op.dataset_path(config))
-  kp = trained.reader(frames)
-design = np.concatenate([data.qpos, np.ones((len(kp), 1))], 1)
-fit, *_ = np.linalg.lstsq(design, kp, rcond=None)
-print("affine residual px median", np.median(np.linalg.norm(design @ fit - kp, axis=1)))
+
+
+def load(wd):
+  """(config, trained) of a finished workdir (its stages restored)."""
+  with open(wd + "/config.json") as f:
+    config = ml_collections.ConfigDict(json.load(f))
+  return config, op.train(config, wd)
+
+
+def fit_affine(qpos, kp):
+  """Least-squares affine map [3, 2] from positions [N, 2] to keypoints."""
+  design = np.concatenate([qpos, np.ones((len(kp), 1))], 1)
+  fit, *_ = np.linalg.lstsq(design, kp, rcond=None)
+  print("affine residual px median", np.median(np.linalg.norm(design @ fit - kp, axis=1)))
+  return fit
+
+
 class Affine:
-  def __init__(self, env): self.env = env
+  """An OGBench env whose observations and goal are the affine image of the
+  true position."""
+  def __init__(self, env, fit): self.env, self.fit = env, fit
   @property
   def unwrapped(self): return self.env.unwrapped
-  def obs(self, xy): return (np.append(np.asarray(xy)[:2], 1.0) @ fit).astype(np.float32)
+  def obs(self, xy): return (np.append(np.asarray(xy)[:2], 1.0) @ self.fit).astype(np.float32)
   def reset(self, **kw):
     _, info = self.env.reset(**kw); u = self.env.unwrapped
     return self.obs(u.get_xy()), dict(info, goal=self.obs(u.cur_goal_xy))
   def step(self, a):
     _, r, te, tr, info = self.env.step(a)
     return self.obs(self.env.unwrapped.get_xy()), r, te, tr, info
-agent = op.with_agent_settings(trained, config).agent
-res = ogbench_eval.evaluate_tasks(lambda: Affine(ogbench_maze.make_env(config.dataset)), agent, 20, config.seed + config.eval.seed_offset, "plan", 50)
-print(json.dumps(dict(success_rate=res["success_rate"], per_task=res["per_task"], mean_steps=res["mean_steps"])))
+
+
+def evaluate(config, agent, fit):
+  """OGBench's 5 tasks x 20 episodes in plan mode, observed through `fit`."""
+  res = ogbench_eval.evaluate_tasks(
+      lambda: Affine(ogbench_maze.make_env(config.dataset), fit), agent, 20,
+      config.seed + config.eval.seed_offset, "plan", 50)
+  return dict(success_rate=res["success_rate"], per_task=res["per_task"],
+              mean_steps=res["mean_steps"])
+
+
+if __name__ == "__main__":
+  config, trained = load(sys.argv[1])
+  if len(sys.argv) > 2:
+    frames, data = pixel_keypoints.load_frames(sys.argv[2])
+    kp = pixel_keypoints.ForegroundKeypoints.fit(frames, seed=0)(frames)
+  else:
+    frames, data = pixel_keypoints.load_frames(op.dataset_path(config))
+    kp = trained.reader(frames)
+  fit = fit_affine(data.qpos, kp)
+  agent = op.with_agent_settings(trained, config).agent
+  print(json.dumps(evaluate(config, agent, fit)))
