@@ -74,9 +74,10 @@ def interval_union_length(start: jax.Array, end: jax.Array) -> jax.Array:
 
   In start order each interval adds what sticks out past the furthest end
   of those before it. "Before" is computed pairwise (start_i < start_j,
-  ties by index): O(m^2) compares instead of a sort, which XLA runs 3x
-  slower on CPU here for m = 8 (a sorting network of compare-exchanges is
-  fast forward, but its gradient is not).
+  ties by index): O(m^2) compares instead of a sort. For m = 8 that ran
+  faster than XLA's sort on this project's CPU machines, forward and
+  backward; a sorting network of compare-exchanges was fast forward but
+  not backward.
   """
   m = start.shape[-1]
   earlier_index = jnp.broadcast_to(
