@@ -124,7 +124,12 @@ def get_config(arg: str = "pointmaze-medium-navigate-v0"
     c.pixels.dense_episodes = 20
     c.pixels.dense_path = ""  # default: DATA_DIR/visual-<dataset>-first20-every1.npz
     c.data.node_stride = 1  # the frames are already every 10th
-    c.eval.validation_episodes = 0  # nothing is chosen on pixel runs
+    # the stall rule on: from keypoints the localisation margin can place
+    # the agent a cell ahead on its route, and the waypoint then lies
+    # across a wall corner; chosen on validation goals (100 per seed,
+    # medium: 0.92-0.97 -> 1.00 on 3 seeds; RESULTS.md, pixel PointMaze)
+    c.agent.prune_after = 20
+    c.eval.validation_episodes = 0  # the tasks' runs skip validation
 
   if smoke:
     c.data.max_episodes = 20
