@@ -18,7 +18,9 @@ when the local-metric losses differ by more than --tolerance or the lists
 differ. Plan2Vec's difference is reported, not required: its training
 pairs come from greedy rollouts on the target network's embeddings, and
 a last-bit difference there can change which node an argmin picks, so
-its losses part after a few chunks (RESULTS.md).
+its losses part after a few chunks (RESULTS.md). With --mesh_groups=G
+(every mesh size dividing G) both trainings are bit-identical by
+construction and Plan2Vec's losses are required to agree as well.
 """
 
 import hashlib
@@ -37,6 +39,11 @@ _STEPS = flags.DEFINE_integer("steps", 200, "Steps of each training stage.")
 _ROLLOUTS = flags.DEFINE_integer("rollouts", 100, "c_maze rollouts of 10.")
 _TOLERANCE = flags.DEFINE_float("tolerance", 1e-5, "Relative loss tolerance.")
 _OUT = flags.DEFINE_string("out", None, "Write the JSON here too.")
+_GROUPS = flags.DEFINE_integer(
+    "mesh_groups", 0, "> 0: the trainings' gradients (and Plan2Vec's "
+    "refresh) in this many fixed slices (config.mesh_groups), which makes "
+    "them bit-identical across mesh sizes that divide it; then Plan2Vec's "
+    "losses must agree too.")
 
 
 PER_CALL = 50  # steps per jitted chunk
@@ -55,7 +62,8 @@ def train_metric(mesh, ds, config, steps):
   metric, params = models.build_local_metric(config, ds.obs, config.seed)
   optimizer = optax.adam(c.learning_rate)
   chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size, PER_CALL,
-                                  config.seed, mesh=mesh)
+                                  config.seed, mesh=mesh,
+                                  mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   data = mesh_lib.replicate(lm_lib.PairData.from_tables(ds.obs, tables), mesh)
   losses = []
@@ -93,7 +101,7 @@ def train_phi(mesh, config, inputs, graph, steps):
       epsilon=p.epsilon, her_fraction=p.her_fraction,
       target_tau=p.target_tau, steps_per_call=PER_CALL,
       refresh_every=p.refresh_every, seed=config.seed,
-      huber_delta=p.huber_delta, mesh=mesh)
+      huber_delta=p.huber_delta, mesh=mesh, mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
   obs, graph = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
   losses = []
@@ -180,7 +188,7 @@ def main(argv):
       for a, b in zip(jax.tree_util.tree_leaves(t[1]),
                       jax.tree_util.tree_leaves(params)))
   report = dict(rows=rows, max_relative_loss_difference=worst,
-                tolerance=_TOLERANCE.value,
+                tolerance=_TOLERANCE.value, mesh_groups=_GROUPS.value,
                 identical_neighbors=same,
                 max_metric_param_difference=param_diff, steps=_STEPS.value,
                 frames=int(ds.num_frames))
@@ -189,7 +197,9 @@ def main(argv):
   if _OUT.value:
     from p2v_jax import files
     files.write_text(_OUT.value, text + "\n")
-  return 0 if worst["local_metric"] <= _TOLERANCE.value and same else 1
+  required = ["local_metric"] + (["plan2vec"] if _GROUPS.value else [])
+  ok = all(worst[k] <= _TOLERANCE.value for k in required)
+  return 0 if ok and same else 1
 
 
 if __name__ == "__main__":

@@ -219,12 +219,15 @@ def batch_infonce_loss(metric: LocalMetric, params, obs_a: jax.Array,
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
                      batch_size: int, steps_per_call: int, seed: int,
-                     unroll: bool = False, mesh=None):
+                     unroll: bool = False, mesh=None, mesh_groups: int = 0):
   """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
 
   With a `mesh` (p2v_jax/mesh.py; state and data replicated on it) each
   step's batch of pairs is split over its devices and the compiler
   averages the gradients; `batch_size` must divide by the device count.
+  With `mesh_groups` > 0 the gradient is the mean over that many fixed
+  slices of the batch instead (`mesh_lib.grouped_value_and_grad`): the
+  same bits on every mesh whose size divides it, at some speed.
 
   Each step draws its batch from `fold_in(key(seed), step)`, so results do
   not depend on how steps are grouped into calls or on restarts.
@@ -233,6 +236,9 @@ def make_train_chunk(metric: LocalMetric,
   per siamese conv step), so conv metrics unroll a short chunk.
   """
   base_key = jax.random.key(seed)
+  if mesh_groups and metric.loss_type == "infonce":
+    raise ValueError("mesh_groups: InfoNCE's negatives are the whole batch, "
+                     "it cannot be split into groups")
 
   def loss_fn(params, obs_a, obs_b, label):
     if metric.loss_type == "infonce":
@@ -240,15 +246,28 @@ def make_train_chunk(metric: LocalMetric,
     raw = metric.raw(params, obs_a, obs_b)
     return jnp.mean(jax.vmap(metric.example_loss)(raw, label))
 
+  def grouped_loss_fn(params, obs_a, obs_b, label):
+    return loss_fn(params, obs_a, obs_b, label), label
+
+  def update(grads, opt_state, params):
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
+
+  apply_update = mesh_lib.isolated(update) if mesh_groups else update
+
   def one_step(state: training.TrainState, data: PairData):
     key = jax.random.fold_in(base_key, state.step)
     first, second, label = sample_pairs(key, data, batch_size)
-    obs_a, obs_b, label = mesh_lib.shard_rows(
-        (data.obs[first], data.obs[second], label), mesh)
-    loss, grads = jax.value_and_grad(loss_fn)(state.params, obs_a, obs_b,
-                                              label)
-    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, updates)
+    if mesh_groups:
+      (loss, _), grads = mesh_lib.grouped_value_and_grad(
+          grouped_loss_fn, mesh_groups, mesh)(
+              state.params, data.obs[first], data.obs[second], label)
+    else:
+      obs_a, obs_b, label = mesh_lib.shard_rows(
+          (data.obs[first], data.obs[second], label), mesh)
+      loss, grads = jax.value_and_grad(loss_fn)(state.params, obs_a, obs_b,
+                                                label)
+    params, opt_state = apply_update(grads, state.opt_state, state.params)
     state = state.replace(params=params, opt_state=opt_state,
                           step=state.step + 1)
     return state, loss

@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -78,3 +79,104 @@ def shard_rows(x: Any, mesh: Mesh | None) -> Any:
     return jax.lax.with_sharding_constraint(leaf, rows(mesh))
 
   return jax.tree_util.tree_map(constrain, x)
+
+
+def _ordered_mean(stacked: jax.Array) -> jax.Array:
+  """Mean over the leading axis, added in index order (one fixed order
+  however the mesh is laid out)."""
+  total = stacked[0]
+  for i in range(1, stacked.shape[0]):
+    total = total + stacked[i]
+  return total / stacked.shape[0]
+
+
+def _per_group(fn, groups: int, mesh: Mesh | None, replicated_args,
+               batch) -> Any:
+  """`fn(*replicated_args, *group)` for each of `groups` equal slices of
+  `batch` (leaves [B, ...]), stacked: leaves [groups, ...].
+
+  Each device runs its own groups one by one (an unrolled loop, so conv
+  nets stay out of a while loop) on [B / groups, ...] rows, the same
+  computation whichever device and mesh size runs it; the results are then
+  gathered. On one device (mesh None) the same groups run in the same loop.
+  """
+  lengths = {leaf.shape[0] for leaf in jax.tree_util.tree_leaves(batch)}
+  if len(lengths) != 1 or lengths.pop() % groups:
+    raise ValueError(f"grouped batch: leading axes "
+                     f"{[x.shape for x in jax.tree_util.tree_leaves(batch)]}"
+                     f" must be equal and divide into {groups} groups")
+  split = jax.tree_util.tree_map(
+      lambda a: a.reshape(groups, a.shape[0] // groups, *a.shape[1:]), batch)
+
+  def local(args, part):
+    n = jax.tree_util.tree_leaves(part)[0].shape[0]
+    outs = []
+    for i in range(n):
+      rows_i = jax.tree_util.tree_map(lambda a: a[i], part)  # noqa: B023
+      if outs:
+        # chain each group behind the last one: XLA would otherwise merge
+        # the groups' matmuls on a device that runs several (and a merged
+        # matmul adds in another order)
+        rows_i, _ = jax.lax.optimization_barrier((rows_i, outs[-1]))
+      outs.append(fn(*args, *rows_i))
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *outs)
+    if mesh is None or mesh.devices.size == 1:
+      return stacked
+    return jax.lax.all_gather(stacked, AXIS, tiled=True)
+
+  if mesh is None or mesh.devices.size == 1:
+    return local(replicated_args, split)
+  if groups % mesh.devices.size:
+    raise ValueError(f"mesh_groups={groups} does not divide over "
+                     f"{mesh.devices.size} devices")
+  return jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(),
+                                                   PartitionSpec(AXIS)),
+                       out_specs=PartitionSpec(), check_vma=False)(
+                           replicated_args, split)
+
+
+def grouped_value_and_grad(loss_fn, groups: int, mesh: Mesh | None):
+  """`jax.value_and_grad(loss_fn, has_aux=True)` of a batch mean, computed
+  so that it is bit-identical on every mesh whose size divides `groups`.
+
+  `loss_fn(params, *batch) -> (mean loss, per-example aux [b, ...])`; the
+  returned `f(params, *batch)` gives ((loss, aux [B, ...]), grads) with
+  loss and grads the mean over `groups` equal slices of the batch, added
+  in a fixed order. The compiler's own data parallelism (`shard_rows`)
+  reduces the gradient in an order that depends on the device count, which
+  the optimiser then amplifies; this costs smaller matmuls instead.
+  """
+  value_and_grad = jax.value_and_grad(loss_fn, has_aux=True)
+
+  def f(params, *batch):
+    (loss, aux), grads = _per_group(value_and_grad, groups, mesh, (params,),
+                                    batch)
+    aux = jax.tree_util.tree_map(
+        lambda a: a.reshape(a.shape[0] * a.shape[1], *a.shape[2:]), aux)
+    return (_ordered_mean(loss), aux), jax.tree_util.tree_map(
+        _ordered_mean, grads)
+
+  return f
+
+
+def grouped_rows(fn, groups: int, mesh: Mesh | None, x: Any) -> Any:
+  """`fn(x)` for a row-wise `fn` (leaves [B, ...] -> [B, ...]), in
+  `groups` fixed slices: bit-identical on every mesh whose size divides
+  `groups` (see `grouped_value_and_grad`)."""
+  out = _per_group(fn, groups, mesh, (), (x,))
+  return jax.tree_util.tree_map(
+      lambda a: a.reshape(a.shape[0] * a.shape[1], *a.shape[2:]), out)
+
+
+
+def isolated(fn):
+  """`fn` with optimisation barriers around its inputs and outputs, so the
+  compiler fuses it with nothing else. Where fusions end decides where
+  the CPU backend contracts a * b + c into one rounding (FMA), and a mesh
+  of several devices ends them elsewhere than one device (its collectives
+  split them): an optimiser update fused with the gradient's mean comes out
+  in other bits on 1 and on 2 devices."""
+  def wrapped(*args):
+    return jax.lax.optimization_barrier(fn(*jax.lax.optimization_barrier(
+        args)))
+  return wrapped

@@ -62,7 +62,7 @@ ADDED_SINCE = {"graph.search": "all_pairs", "graph.num_candidates": 256,
                "plan2vec.expectile_tau": 0.7, "plan2vec.distill_sources": 256,
                "plan2vec.qrl_cap": 0.0, "plan2vec.qrl_penalty": 100.0,
                "eval.planner": "greedy", "eval.planners": [],
-               "eval.lookahead": 2}
+               "eval.lookahead": 2, "mesh_groups": 0}
 
 
 def write_config(config: ml_collections.ConfigDict, workdir: str,
@@ -81,9 +81,10 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
     for key, default in ADDED_SINCE.items():
       # a workdir written before the key existed ran with its default
       group, _, field = key.rpartition(".")
-      if field not in old.get(group, {}) and new.get(group, {}).get(
-          field) == default:
-        new[group].pop(field)
+      old_group = old.get(group, {}) if group else old
+      new_group = new.get(group, {}) if group else new
+      if field not in old_group and new_group.get(field) == default:
+        new_group.pop(field)
     for key in ignore:
       group, _, field = key.rpartition(".")
       for side in (old, new):
@@ -151,7 +152,8 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
                                   c.steps_per_call, config.seed,
-                                  unroll=train_ds.is_image, mesh=mesh)
+                                  unroll=train_ds.is_image, mesh=mesh,
+                                  mesh_groups=config.get("mesh_groups", 0))
   data = mesh_lib.replicate(
       lm_lib.PairData.from_tables(train_ds.obs, tables), mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "local_metric"))
@@ -250,7 +252,8 @@ def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
       huber_delta=c.huber_delta, mesh=mesh, head=head,
       iqe_component=c.get("iqe_component", 8), objective=objective,
       expectile_tau=c.get("expectile_tau", 0.7), qrl_cap=qrl_cap,
-      qrl_penalty=c.get("qrl_penalty", 100.0))
+      qrl_penalty=c.get("qrl_penalty", 100.0),
+      mesh_groups=config.get("mesh_groups", 0))
   obs, graph, table = mesh_lib.replicate((jnp.asarray(inputs), graph, table),
                                          mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
@@ -376,6 +379,7 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
     log(f"[closed_loop] {results['closed_loop']}")
   results.update(files.provenance(config))  # commit, dirty, config, versions
   results.update(mesh_lib.describe(mesh))  # devices, processes
+  results["mesh_groups"] = config.get("mesh_groups", 0)
   results.update(graph=graph_stats, local_metric=accuracy,
                  compile=compile_stats.summary(),
                  timings_s=dict(timings, total=round(sum(timings.values()),

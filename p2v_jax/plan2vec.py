@@ -85,19 +85,26 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation
 
 
 def embed_all(net: Network, params, obs: jax.Array,
-              chunk_size: int = 8192, mesh=None) -> jax.Array:
+              chunk_size: int = 8192, mesh=None,
+              mesh_groups: int = 0) -> jax.Array:
   """Phi of every node, via `lax.map` over fixed chunks: [N, d]. With a
   `mesh` (p2v_jax/mesh.py) each chunk's rows are split over its devices
-  (chunks padded to a multiple of the device count)."""
+  (chunks padded to a multiple of the device count); with `mesh_groups`
+  > 0 each chunk runs as that many fixed slices (`mesh_lib.grouped_rows`:
+  the same bits on every mesh whose size divides it)."""
   n = obs.shape[0]
   size = min(n, chunk_size)
-  if mesh is not None:
-    size = -(-size // mesh.devices.size) * mesh.devices.size
+  multiple = mesh_groups or (1 if mesh is None else mesh.devices.size)
+  size = -(-size // multiple) * multiple
   pad = (-n) % size
   padded = jnp.concatenate([obs, jnp.repeat(obs[:1], pad, axis=0)])
   blocks = padded.reshape(-1, size, *obs.shape[1:])
-  emb = jax.lax.map(
-      lambda b: net.bind(params)(mesh_lib.shard_rows(b, mesh)), blocks)
+  if mesh_groups:
+    emb = jax.lax.map(lambda b: mesh_lib.grouped_rows(
+        net.bind(params), mesh_groups, mesh, b), blocks)
+  else:
+    emb = jax.lax.map(
+        lambda b: net.bind(params)(mesh_lib.shard_rows(b, mesh)), blocks)
   return emb.reshape(-1, emb.shape[-1])[:n]
 
 
@@ -167,7 +174,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                      iqe_component: int = 8,
                      objective: str = "value_iteration",
                      expectile_tau: float = 0.7, qrl_cap: float = 10.0,
-                     qrl_penalty: float = 100.0):
+                     qrl_penalty: float = 100.0, mesh_groups: int = 0):
   """Returns jitted `chunk(state, obs [N,...], graph, table=None) ->
   (state, metrics)`.
 
@@ -183,7 +190,9 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
   each step's batch and the target network's refresh are split over its
   devices; the compiler averages the gradients. The batch
   (`uniform_batch` + `rollout_agents` x `rollout_horizon`) must divide by
-  the device count.
+  the device count. With `mesh_groups` > 0 the gradient and the refresh
+  run in that many fixed slices instead (`mesh_lib.grouped_value_and_grad`,
+  `grouped_rows`): the same bits on every mesh whose size divides it.
 
   A call runs `steps_per_call` steps. The target network's embeddings of all
   N nodes are computed every `refresh_every` steps and reused in between
@@ -237,6 +246,14 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                              distance)
     return jnp.concatenate([x_u, x_r]), jnp.concatenate([g_u, g_r]), None
 
+  def update(grads, opt_state, params, target_params):
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    params = optax.apply_updates(params, updates)
+    return (params, optax.incremental_update(params, target_params,
+                                             target_tau), opt_state)
+
+  apply_update = mesh_lib.isolated(update) if mesh_groups else update
+
   def one_step(state: training.TrainState, obs, graph: Graph,
                target_emb: jax.Array, table):
     key = jax.random.fold_in(base_key, state.step)
@@ -244,8 +261,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     edge_key = jax.random.fold_in(key, 1)
     if objective == "qrl":
       nxt, edge_cost, valid = random_edge(edge_key, graph, x)
-      args = mesh_lib.shard_rows((obs[x], obs[g], obs[nxt], edge_cost,
-                                  valid), mesh)
+      args = (obs[x], obs[g], obs[nxt], edge_cost, valid)
       loss_fn = qrl_loss
       target = edge_cost
     else:
@@ -256,14 +272,16 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
         nxt, edge_cost, valid = random_edge(edge_key, graph, x)
         target = example_edge_target(target_emb[nxt], target_emb[g],
                                      edge_cost, valid, x == g)
-      args = mesh_lib.shard_rows((obs[x], obs[g], target), mesh)
+      args = (obs[x], obs[g], target)
       loss_fn = regression_loss
-    (loss, residual), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-        state.params, *args)
-    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, updates)
-    target_params = optax.incremental_update(params, state.target_params,
-                                             target_tau)
+    if mesh_groups:
+      (loss, residual), grads = mesh_lib.grouped_value_and_grad(
+          loss_fn, mesh_groups, mesh)(state.params, *args)
+    else:
+      (loss, residual), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+          state.params, *mesh_lib.shard_rows(args, mesh))
+    params, target_params, opt_state = apply_update(
+        grads, state.opt_state, state.params, state.target_params)
     state = state.replace(params=params, target_params=target_params,
                           opt_state=opt_state, step=state.step + 1)
     finite = jnp.isfinite(target)
@@ -275,7 +293,8 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
 
   def refresh_period(state: training.TrainState, obs, graph: Graph, table):
     target_emb = jax.lax.stop_gradient(
-        embed_all(net, state.target_params, obs, mesh=mesh))
+        embed_all(net, state.target_params, obs, mesh=mesh,
+                  mesh_groups=mesh_groups))
     return jax.lax.scan(
         lambda s, _: one_step(s, obs, graph, target_emb, table),
         state, None, length=refresh_every)

@@ -36,6 +36,11 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # devices in the 1-D data mesh the local metric, the neighbour search and
   # Plan2Vec run on (0: all; p2v_jax/mesh.py); results.json records it
   c.devices = 0
+  # > 0: the local metric's and Plan2Vec's gradients (and Plan2Vec's
+  # target refresh) in this many fixed slices of each batch, added in one
+  # order: the same bits on every mesh whose size divides it (0: the
+  # compiler's data parallelism, whose bits depend on the mesh size)
+  c.mesh_groups = 0
 
   c.data = ml_collections.ConfigDict()
   c.data.n_rollouts = 1000
