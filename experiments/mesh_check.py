@@ -19,8 +19,9 @@ differ. Plan2Vec's difference is reported, not required: its training
 pairs come from greedy rollouts on the target network's embeddings, and
 a last-bit difference there can change which node an argmin picks, so
 its losses part after a few chunks (RESULTS.md). With --mesh_groups=G
-(every mesh size dividing G) both trainings are bit-identical by
-construction and Plan2Vec's losses are required to agree as well.
+(every mesh size dividing G) the trainings are bit-identical by
+construction and Plan2Vec's and the VAE's losses are required to agree
+as well.
 """
 
 import hashlib
@@ -43,7 +44,7 @@ _GROUPS = flags.DEFINE_integer(
     "mesh_groups", 0, "> 0: the trainings' gradients (and Plan2Vec's "
     "refresh) in this many fixed slices (config.mesh_groups), which makes "
     "them bit-identical across mesh sizes that divide it; then Plan2Vec's "
-    "losses must agree too.")
+    "and the VAE's losses must agree too.")
 
 
 PER_CALL = 50  # steps per jitted chunk
@@ -127,7 +128,7 @@ def train_vae(mesh, ds, steps):
       del args
 
   vae.train_vae(ds.obs, steps=steps, steps_per_call=50, seed=0,
-                writer=Rows(), mesh=mesh)
+                writer=Rows(), mesh=mesh, mesh_groups=_GROUPS.value)
   return losses
 
 
@@ -197,7 +198,8 @@ def main(argv):
   if _OUT.value:
     from p2v_jax import files
     files.write_text(_OUT.value, text + "\n")
-  required = ["local_metric"] + (["plan2vec"] if _GROUPS.value else [])
+  required = ["local_metric"] + (["plan2vec", "vae"] if _GROUPS.value
+                                 else [])
   ok = all(worst[k] <= _TOLERANCE.value for k in required)
   return 0 if ok and same else 1
 

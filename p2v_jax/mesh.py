@@ -139,20 +139,25 @@ def grouped_value_and_grad(loss_fn, groups: int, mesh: Mesh | None):
   """`jax.value_and_grad(loss_fn, has_aux=True)` of a batch mean, computed
   so that it is bit-identical on every mesh whose size divides `groups`.
 
-  `loss_fn(params, *batch) -> (mean loss, per-example aux [b, ...])`; the
-  returned `f(params, *batch)` gives ((loss, aux [B, ...]), grads) with
-  loss and grads the mean over `groups` equal slices of the batch, added
-  in a fixed order. The compiler's own data parallelism (`shard_rows`)
+  `loss_fn(params, *batch) -> (mean loss, aux)`; the returned
+  `f(params, *batch, shared=None)` gives ((loss, aux), grads) with loss
+  and grads the mean over `groups` equal slices of the batch, added in a
+  fixed order; aux leaves that are scalars per slice are averaged the same
+  way, per-example ones [b, ...] put back together ([B, ...]). With
+  `shared` (replicated values, not split) the loss is called as
+  `loss_fn(params, shared, *batch)`. The compiler's own data parallelism (`shard_rows`)
   reduces the gradient in an order that depends on the device count, which
   the optimiser then amplifies; this costs smaller matmuls instead.
   """
   value_and_grad = jax.value_and_grad(loss_fn, has_aux=True)
 
-  def f(params, *batch):
-    (loss, aux), grads = _per_group(value_and_grad, groups, mesh, (params,),
+  def f(params, *batch, shared=None):
+    args = (params,) if shared is None else (params, shared)
+    (loss, aux), grads = _per_group(value_and_grad, groups, mesh, args,
                                     batch)
     aux = jax.tree_util.tree_map(
-        lambda a: a.reshape(a.shape[0] * a.shape[1], *a.shape[2:]), aux)
+        lambda a: _ordered_mean(a) if a.ndim == 1 else a.reshape(
+            a.shape[0] * a.shape[1], *a.shape[2:]), aux)
     return (_ordered_mean(loss), aux), jax.tree_util.tree_map(
         _ordered_mean, grads)
 

@@ -51,9 +51,9 @@ def test_grouped_gradient_is_the_batch_mean_gradient():
 
 @pytest.mark.slow
 def test_grouped_stages_are_bit_identical_on_four_devices_and_one(tmp_path):
-  """With --mesh_groups=4 the local metric's and Plan2Vec's trainings give
-  the same bits on a forced 4-device mesh as on one device (without it
-  their bits depend on the mesh size: RESULTS.md)."""
+  """With --mesh_groups=4 the local metric's, Plan2Vec's and the VAE's
+  trainings give the same bits on a forced 4-device mesh as on one device
+  (without it their bits depend on the mesh size: RESULTS.md)."""
   out = tmp_path / "mesh.json"
   env = dict(os.environ,
              XLA_FLAGS="--xla_force_host_platform_device_count=4",
@@ -71,5 +71,5 @@ def test_grouped_stages_are_bit_identical_on_four_devices_and_one(tmp_path):
   assert report["max_relative_loss_difference"]["plan2vec"] == 0.0
   assert report["max_metric_param_difference"] == 0.0
   assert report["identical_neighbors"]
-  assert report["max_relative_loss_difference"]["vae"] <= 1e-5
+  assert report["max_relative_loss_difference"]["vae"] == 0.0
   assert all(r["own_metric_neighbors_differ"] == 0.0 for r in report["rows"])

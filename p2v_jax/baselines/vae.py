@@ -39,12 +39,16 @@ METRIC_KEYS = ("recon_loss", "kl", "elbo")
 def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                      *, batch_size: int, steps_per_call: int, beta: float,
                      kl_warmup_steps: int, unroll: bool, seed: int,
-                     mesh=None):
+                     mesh=None, mesh_groups: int = 0, latent: int = 0):
   """Returns jitted `chunk(state, constants, obs, train_idx)
   -> (state, metrics)`, state (a training.TrainState) donated.
 
   With a `mesh` (p2v_jax/mesh.py; state, constants, obs and train_idx
-  replicated on it) each step's batch is split over its devices.
+  replicated on it) each step's batch is split over its devices. With
+  `mesh_groups` > 0 (and the `latent` size) the gradient is the mean over
+  that many fixed slices of the batch (`mesh_lib.grouped_value_and_grad`:
+  the same bits on every mesh whose size divides it), with the same noise
+  as without.
 
   Step s draws its batch and its reparameterisation noise from
   `fold_in(key(seed), s)`, so results do not depend on the chunking.
@@ -63,6 +67,19 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
     loss = jnp.mean(recon + beta_t * kl)
     return loss, (jnp.mean(recon), jnp.mean(kl))
 
+  def grouped_loss_fn(params, shared, obs, noise):
+    constants, beta_t = shared
+    recon, kl = batch_terms(bind(net, (params, constants)), obs, None, noise)
+    return jnp.mean(recon + beta_t * kl), (jnp.mean(recon), jnp.mean(kl))
+
+  def update(grads, opt_state, params):
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
+
+  apply_update = mesh_lib.isolated(update) if mesh_groups else update
+  if mesh_groups and latent <= 0:
+    raise ValueError("make_train_chunk: mesh_groups needs the latent size")
+
   def one_step(state: training.TrainState, constants, obs: jax.Array,
                train_idx: jax.Array):
     k_batch, k_noise = jax.random.split(
@@ -70,12 +87,19 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
     idx = jax.random.choice(k_batch, train_idx, (batch_size,))
     beta_t = beta * jnp.minimum(
         1.0, (state.step + 1).astype(jnp.float32) / max(kl_warmup_steps, 1))
-    batch = mesh_lib.shard_rows(obs[idx], mesh)
-    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-        state.params, constants, batch, k_noise, beta_t)
-    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
-    state = state.replace(params=optax.apply_updates(state.params, updates),
-                          opt_state=opt_state, step=state.step + 1)
+    if mesh_groups:
+      # the draws jax.random.normal(k_noise, [B, L]) makes in batch_terms
+      noise = jax.random.normal(k_noise, (batch_size, latent))
+      (loss, aux), grads = mesh_lib.grouped_value_and_grad(
+          grouped_loss_fn, mesh_groups, mesh)(
+              state.params, obs[idx], noise, shared=(constants, beta_t))
+    else:
+      batch = mesh_lib.shard_rows(obs[idx], mesh)
+      (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+          state.params, constants, batch, k_noise, beta_t)
+    params, opt_state = apply_update(grads, state.opt_state, state.params)
+    state = state.replace(params=params, opt_state=opt_state,
+                          step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
   def chunk(state: training.TrainState, constants, obs: jax.Array,
@@ -219,7 +243,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
               kl_warmup_steps: int | None = None,
               holdout_fraction: float = 0.1, eval_chunk: int = 512,
               writer: MetricWriter | None = None, quiet: bool = True,
-              mesh=None) -> VaeResult:
+              mesh=None, mesh_groups: int = 0) -> VaeResult:
   """Trains a VAE on `obs` alone (no positions, no trajectories).
 
   Args:
@@ -249,6 +273,9 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
     mesh: a data mesh (p2v_jax/mesh.py): batches split over its devices,
       parameters and optimiser state replicated (batch_size must divide by
       its size); None: one device.
+    mesh_groups: > 0: the gradient in that many fixed slices of each
+      batch, the same bits on every mesh whose size divides it
+      (`make_train_chunk`).
 
   Returns:
     A VaeResult. Raises FloatingPointError on a non-finite training loss
@@ -291,7 +318,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   chunk = make_train_chunk(net, optimizer, batch_size=batch_size,
                            steps_per_call=steps_per_call, beta=beta,
                            kl_warmup_steps=kl_warmup_steps, unroll=image,
-                           seed=seed, mesh=mesh)
+                           seed=seed, mesh=mesh, mesh_groups=mesh_groups,
+                           latent=latent)
   if mesh is not None and batch_size % mesh.devices.size:
     raise ValueError(f"train_vae: batch_size {batch_size} does not divide "
                      f"over {mesh.devices.size} devices")
@@ -400,7 +428,8 @@ def vae_embedding(config, ds: TrajectoryDataset, workdir: str,
       return np.load(emb_path), json.load(f)
   c = config.eval
   result = train_vae(ds.obs, latent=c.vae_latent, steps=c.vae_steps or None,
-                     seed=config.seed, mesh=mesh)
+                     seed=config.seed, mesh=mesh,
+                     mesh_groups=config.get("mesh_groups", 0))
   emb = encode_all(result, ds.obs)
   info = {"latent": c.vae_latent, "steps": result.steps,
           "train_seconds": round(result.train_time_s, 1),

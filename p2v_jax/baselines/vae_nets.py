@@ -198,13 +198,17 @@ def example_terms(model, decoded: jax.Array, target: jax.Array,
   return model.recon_loss(decoded, target), gaussian_kl(mean, logvar)
 
 
-def batch_terms(model, obs: jax.Array, key: jax.Array | None
+def batch_terms(model, obs: jax.Array, key: jax.Array | None,
+                noise: jax.Array | None = None
                 ) -> tuple[jax.Array, jax.Array]:
-  """Per-example (recon [B], kl [B]); `key=None` decodes the mean."""
+  """Per-example (recon [B], kl [B]); `key=None` and no `noise` decodes
+  the mean; `noise` [B, L]: the standard normal draws themselves."""
   mean, logvar = model.encode(obs)
   z = mean
   if key is not None:
-    z = mean + jnp.exp(0.5 * logvar) * jax.random.normal(key, mean.shape)
+    noise = jax.random.normal(key, mean.shape)
+  if noise is not None:
+    z = mean + jnp.exp(0.5 * logvar) * noise
   decoded = model.decode(z)
   return jax.vmap(lambda *a: example_terms(model, *a))(
       decoded, model.target(obs), mean, logvar)
