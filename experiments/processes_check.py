@@ -11,8 +11,10 @@ metrics that matter (success, path ratio, local-metric accuracy, graph
 edges, baselines, devices, processes), whether the N-process metrics equal
 the one-process N-device ones (every results.json key but timings,
 compile and provenance) and whether embedding.npy is byte-identical;
-exits 1 if not. The default config is a tiny c_maze state run (about a
-minute each on 2 cores).
+exits 1 if not. With `-- --config.mesh_groups=G` (G divisible by N) the
+N-process run must also equal the one-device run, bit for bit. The
+default config is a tiny c_maze state run (about a minute each on 2
+cores).
 """
 
 import filecmp
@@ -72,16 +74,24 @@ def main(argv):
     rows[name] = {k: results.get(k) for k in SHOWN}
     rows[name]["local_metric_accuracy"] = results["local_metric"]["accuracy"]
     rows[name]["graph_edges"] = results["graph"]["edges"]
-  one, many = (os.path.join(_OUT.value, k) for k in list(runs)[1:])
+  single, one, many = (os.path.join(_OUT.value, k) for k in runs)
   drop = lambda m: {k: v for k, v in m.items()
                     if k not in ("devices", "processes")}
+  same_bytes = lambda a, b: filecmp.cmp(os.path.join(a, "embedding.npy"),
+                                        os.path.join(b, "embedding.npy"),
+                                        shallow=False)
+  grouped = any(a.startswith("--config.mesh_groups=") and
+                a.split("=", 1)[1] not in ("0", "") for a in args)
   report = {
-      "runs": rows, "args": args,
+      "runs": rows, "args": args, "mesh_groups": grouped,
       f"{n}_processes_metrics_equal_1_process_{n}_devices": (
           drop(kill_resume.metrics(one)) == drop(kill_resume.metrics(many))),
-      "embedding_identical": filecmp.cmp(
-          os.path.join(one, "embedding.npy"),
-          os.path.join(many, "embedding.npy"), shallow=False),
+      "embedding_identical": same_bytes(one, many),
+      # equal to one device only with --config.mesh_groups (RESULTS.md)
+      f"{n}_processes_metrics_equal_1_process_1_device": (
+          drop(kill_resume.metrics(single)) == drop(
+              kill_resume.metrics(many))),
+      "embedding_identical_1_device": same_bytes(single, many),
       **files.git_commit()}
   text = json.dumps(report, indent=2)
   print(text)
@@ -89,6 +99,9 @@ def main(argv):
                    text + "\n")
   ok = report["embedding_identical"] and report[
       f"{n}_processes_metrics_equal_1_process_{n}_devices"]
+  if grouped:
+    ok = ok and report["embedding_identical_1_device"] and report[
+        f"{n}_processes_metrics_equal_1_process_1_device"]
   return 0 if ok else 1
 
 
