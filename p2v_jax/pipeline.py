@@ -304,6 +304,12 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
                 compile_stats: CompileStats) -> dict[str, Any]:
   # pylint: disable-next=import-outside-toplevel
   from p2v_jax.eval import closed_loop
+  if (config.eval.get("closed_loop_episodes", 0)
+      and config.get("family", "navigation") != "navigation"):
+    raise ValueError(
+        f"eval.closed_loop_episodes={config.eval.closed_loop_episodes}: "
+        f"closed-loop-v1 executes plans in the navigation simulator, and "
+        f"family {config.family!r} has none (set it to 0)")
   os.makedirs(workdir, exist_ok=True)
   # a run may resume (or be re-evaluated) with other closed-loop settings:
   # they change nothing trained (results.json records the config used)

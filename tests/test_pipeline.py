@@ -227,3 +227,16 @@ def test_a_workdir_from_before_a_config_key_existed_stays_current(tmp_path):
   other.graph.search = "candidates"
   with pytest.raises(ValueError, match="differs in"):
     pipeline.write_config(other, str(tmp_path), check_only=True)
+
+
+def test_closed_loop_outside_navigation_fails_before_training(tmp_path):
+  """Rope and StreetLearn have no simulator: their configs run no closed
+  loop, and asking for one fails at once, writing nothing."""
+  from experiments.configs import rope, streetlearn  # pylint: disable=import-outside-toplevel
+  for config in (rope.get_config("smoke"),
+                 streetlearn.get_config("small,smoke")):
+    assert config.eval.closed_loop_episodes == 0
+    config.eval.closed_loop_episodes = 5
+    with pytest.raises(ValueError, match="has none"):
+      pipeline.train_and_evaluate(config, str(tmp_path / config.family))
+    assert not (tmp_path / config.family).exists()

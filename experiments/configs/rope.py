@@ -34,6 +34,8 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c.eval.horizon = 100
   c.eval.heldout = False
   c.eval.true_path_radius = 0.0  # no free-space path length for a rope
+  # no simulator to execute plans in (closed-loop-v1 is navigation's)
+  c.eval.closed_loop_episodes = 0
   c.eval.baselines = ("sptm_1step", "sptm_full", "vae", "random", "oracle")
   c.graph.radius = 1.1  # the paper's rope threshold T = 1.1
   return c

@@ -41,6 +41,8 @@ def get_config(arg: str = "small") -> ml_collections.ConfigDict:
   c.eval.horizon = 50
   c.eval.heldout = False
   c.eval.true_path_radius = 0.0
+  # no simulator to execute plans in (closed-loop-v1 is navigation's)
+  c.eval.closed_loop_episodes = 0
   c.eval.baselines = ("sptm_1step", "sptm_full", "vae", "random")
   if smoke:
     c.local_metric.steps = 500

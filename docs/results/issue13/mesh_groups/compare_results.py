@@ -1,12 +1,33 @@
-import json, sys
-a, b = (json.load(open(p)) for p in sys.argv[1:3])
-def flat(d, pre=""):
+"""The numeric results.json entries two runs differ in, timings aside.
+
+  python compare_results.py A/results.json B/results.json
+"""
+import json
+import sys
+
+SKIP = ("timings", "seconds", "peak_rss", "compile", "wall", "_s")
+
+
+def flat(tree, prefix=""):
   out = {}
-  for k, v in d.items():
-    if isinstance(v, dict): out.update(flat(v, pre + k + "."))
-    elif isinstance(v, (int, float)) and not isinstance(v, bool): out[pre + k] = v
+  for key, value in tree.items():
+    if isinstance(value, dict):
+      out.update(flat(value, prefix + key + "."))
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+      out[prefix + key] = value
   return out
-fa, fb = flat(a), flat(b)
-skip = ("timings", "seconds", "peak_rss", "compile", "wall", "_s")
-diff = {k: (fa[k], fb[k]) for k in fa if k in fb and fa[k] != fb[k] and not any(s in k for s in skip)}
-print("numeric keys compared", sum(1 for k in fa if k in fb and not any(s in k for s in skip)), "differ:", json.dumps(diff, indent=0)[:3000])
+
+
+def main(path_a, path_b):
+  with open(path_a) as f:
+    a = flat(json.load(f))
+  with open(path_b) as f:
+    b = flat(json.load(f))
+  shared = [k for k in a if k in b and not any(s in k for s in SKIP)]
+  differ = {k: (a[k], b[k]) for k in shared if a[k] != b[k]}
+  print(f"numeric keys compared {len(shared)}, differ: "
+        f"{json.dumps(differ, indent=0)}")
+
+
+if __name__ == "__main__":
+  main(sys.argv[1], sys.argv[2])
