@@ -107,9 +107,13 @@ def test_visual_configs():
   assert c.data.node_stride == 1 and c.pixels.stride == 10
   state = ogbench_configs.get_config("pointmaze-large-navigate-v0")
   assert "observation" not in state
-  # every learned setting is the state config's
-  for group in ("local_metric", "plan2vec", "graph", "agent"):
+  # every learned setting is the state config's; the agent's too, but
+  # the stall rule (chosen on pixel validation goals, RESULTS.md)
+  for group in ("local_metric", "plan2vec", "graph"):
     assert c[group].to_dict() == state[group].to_dict()
+  agent, state_agent = c.agent.to_dict(), state.agent.to_dict()
+  assert (agent.pop("prune_after"), state_agent.pop("prune_after")) == (20, 0)
+  assert agent == state_agent
   assert ogbench_configs.get_config(
       "visual-pointmaze-medium-navigate-v0,smoke").pixels.max_episodes == 20
   with pytest.raises(ValueError, match="navigate"):
