@@ -293,10 +293,15 @@ def test_closed_loop_with_other_planners_and_heads(open_room_agent, planner,
   env = nav_env.NavEnv("open_room", 3, seed=0)
   starts = np.array([[-0.15, -0.15], [0.1, 0.0], [0.0, 0.0]])
   goals = np.array([[-0.05, -0.15], [0.1, 0.1], [0.01, 0.0]])
-  out = closed_loop.run_episodes(env, other, starts, goals, max_steps=20,
-                                 action_set=navigation.ACTION_SET)
-  assert out["success"][2] and out["steps"][2] == 0
-  assert out["success"].shape == (3,) and np.all(out["steps"] <= 20)
+  for mode in ("plan", "greedy"):  # greedy: every hop is the planner's
+    out = closed_loop.run_episodes(env, other, starts, goals, max_steps=20,
+                                   action_set=navigation.ACTION_SET,
+                                   mode=mode)
+    assert out["success"][2] and out["steps"][2] == 0
+    assert out["success"].shape == (3,) and np.all(out["steps"] <= 20)
+  with pytest.raises(ValueError, match="agent.mode"):
+    closed_loop.run_episodes(env, other, starts, goals, max_steps=1,
+                             action_set=navigation.ACTION_SET, mode="astar")
   node, goal = jnp.asarray(5), jnp.asarray(70)
   distance = heads.get(head)
   hop = agent_lib.off_plan_hop(planner, agent.graph, agent.node_emb, node,

@@ -165,6 +165,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   # stalled this many steps: stop trusting the node and the edges toward
   # the waypoint, replan (agent.EpisodePlans; 0: never)
   c.agent.prune_after = 0
+  # "plan": follow least-cost paths on the learned graph; "greedy": every
+  # hop by agent.planner on Phi (practice episodes always plan)
+  c.agent.mode = "plan"
   # the hop off the plan (greedy mode): greedy | lookahead | subgoal
   # (p2v_jax/planners.py), lookahead's depth in hops
   c.agent.planner = "greedy"

@@ -152,12 +152,14 @@ def _drive(env, agent: agent_lib.Agent, obs: np.ndarray,
            goal_obs: np.ndarray, active: np.ndarray, max_steps: int,
            action_set: np.ndarray, break_stalls: bool, finished,
            steps: np.ndarray | None = None,
-           break_cycles: bool = False) -> agent_lib.EpisodeDriver:
+           break_cycles: bool = False,
+           follow_plans: bool = True) -> agent_lib.EpisodeDriver:
   """The per-step loop both closed-loop runs share: act, step the env,
   (optionally) break stalls, end the episodes `finished(obs, active)`
   says are over (bool [B]). Counts env steps into `steps`; returns the
   driver (its plans hold what each episode pruned)."""
-  driver = agent_lib.EpisodeDriver(agent, goal_obs, np.ones(len(obs), bool))
+  driver = agent_lib.EpisodeDriver(agent, goal_obs,
+                                   np.full(len(obs), follow_plans))
   breaker = StallBreaker(action_set, len(obs), cycles=break_cycles)
   active = active.copy()
   for _ in range(max_steps):
@@ -177,7 +179,8 @@ def _drive(env, agent: agent_lib.Agent, obs: np.ndarray,
 def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
                  goals: np.ndarray, max_steps: int,
                  action_set: np.ndarray, break_stalls: bool = False,
-                 break_cycles: bool = False) -> dict[str, np.ndarray]:
+                 break_cycles: bool = False,
+                 mode: str = "plan") -> dict[str, np.ndarray]:
   """Lockstep episodes in a batched NavEnv (B = env.num_envs).
 
   Args:
@@ -187,10 +190,15 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     break_stalls: discrete actions through `StallBreaker` (else always the
       nearest in direction); break_cycles: with break_stalls, rank by
       earlier visits of the observation (`StallBreaker` cycles).
+    mode: "plan" (follow least-cost paths on the learned graph) or
+      "greedy" (each hop by `agent.planner` on Phi: greedy, lookahead or
+      subgoal).
 
   Returns:
     success bool [B], steps int [B] (env steps taken).
   """
+  if mode not in ("plan", "greedy"):
+    raise ValueError(f"agent.mode must be 'plan' or 'greedy', got {mode!r}")
   obs, goal_obs = env.reset(starts, goals)
   success = env.success(obs, goal_obs)
   steps = np.zeros(len(obs), np.int64)
@@ -201,7 +209,7 @@ def run_episodes(env, agent: agent_lib.Agent, starts: np.ndarray,
     return reached
 
   _drive(env, agent, obs, goal_obs, ~success, max_steps, action_set,
-         break_stalls, finished, steps, break_cycles)
+         break_stalls, finished, steps, break_cycles, mode == "plan")
   return dict(success=success, steps=steps)
 
 
@@ -304,13 +312,15 @@ def evaluate(config, ds: TrajectoryDataset, metric, lm_params, net, params,
     out = run_episodes(env, agent, starts, goals, e.closed_loop_steps,
                        navigation.ACTION_SET,
                        break_stalls=config.agent.get("break_stalls", False),
-                       break_cycles=config.agent.get("break_cycles", False))
+                       break_cycles=config.agent.get("break_cycles", False),
+                       mode=config.agent.get("mode", "plan"))
   finally:
     if config.obs == "image":
       env.close()
   total = int(out["success"].sum())
   return dict(protocol=PROTOCOL, obs=config.obs, success_rate=total / n,
-              episodes=n,
+              episodes=n, mode=config.agent.get("mode", "plan"),
+              planner=config.agent.get("planner", "greedy"),
               success_ci95=list(planning.wilson_interval(total, n)),
               mean_steps=float(out["steps"].mean()), **summary,
               max_steps=int(e.closed_loop_steps),
