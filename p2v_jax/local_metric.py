@@ -249,11 +249,7 @@ def make_train_chunk(metric: LocalMetric,
   def grouped_loss_fn(params, obs_a, obs_b, label):
     return loss_fn(params, obs_a, obs_b, label), label
 
-  def update(grads, opt_state, params):
-    updates, opt_state = optimizer.update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state
-
-  apply_update = mesh_lib.isolated(update) if mesh_groups else update
+  apply_update = training.update_fn(optimizer, fenced=bool(mesh_groups))
 
   def one_step(state: training.TrainState, data: PairData):
     key = jax.random.fold_in(base_key, state.step)

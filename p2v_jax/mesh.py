@@ -145,9 +145,10 @@ def grouped_value_and_grad(loss_fn, groups: int, mesh: Mesh | None):
   fixed order; aux leaves that are scalars per slice are averaged the same
   way, per-example ones [b, ...] put back together ([B, ...]). With
   `shared` (replicated values, not split) the loss is called as
-  `loss_fn(params, shared, *batch)`. The compiler's own data parallelism (`shard_rows`)
-  reduces the gradient in an order that depends on the device count, which
-  the optimiser then amplifies; this costs smaller matmuls instead.
+  `loss_fn(params, shared, *batch)`. The compiler's own data parallelism
+  (`shard_rows`) reduces the gradient in an order that depends on the
+  device count, which the optimiser then amplifies; this costs smaller
+  matmuls instead.
   """
   value_and_grad = jax.value_and_grad(loss_fn, has_aux=True)
 

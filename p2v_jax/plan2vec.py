@@ -246,9 +246,10 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                              distance)
     return jnp.concatenate([x_u, x_r]), jnp.concatenate([g_u, g_r]), None
 
+  step_params = training.update_fn(optimizer)
+
   def update(grads, opt_state, params, target_params):
-    updates, opt_state = optimizer.update(grads, opt_state, params)
-    params = optax.apply_updates(params, updates)
+    params, opt_state = step_params(grads, opt_state, params)
     return (params, optax.incremental_update(params, target_params,
                                              target_tau), opt_state)
 

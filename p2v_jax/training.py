@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import optax
 from flax import nnx, struct
 
+from p2v_jax import mesh as mesh_lib
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.metric_writer import MetricWriter, Progress
 
@@ -50,6 +51,18 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation,
   return TrainState(params=params, target_params=target,
                     opt_state=optimizer.init(params),
                     step=jnp.zeros((), jnp.int32))
+
+
+def update_fn(optimizer: optax.GradientTransformation,
+              fenced: bool = False) -> Callable:
+  """`update(grads, opt_state, params) -> (params, opt_state)`: one
+  optimiser step. `fenced`: inside `mesh_lib.isolated`, so that it compiles
+  to the same bits on every mesh size (`mesh_groups`)."""
+  def update(grads, opt_state, params):
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
+
+  return mesh_lib.isolated(update) if fenced else update
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

@@ -72,11 +72,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
     recon, kl = batch_terms(bind(net, (params, constants)), obs, None, noise)
     return jnp.mean(recon + beta_t * kl), (jnp.mean(recon), jnp.mean(kl))
 
-  def update(grads, opt_state, params):
-    updates, opt_state = optimizer.update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state
-
-  apply_update = mesh_lib.isolated(update) if mesh_groups else update
+  apply_update = training.update_fn(optimizer, fenced=bool(mesh_groups))
   if mesh_groups and latent <= 0:
     raise ValueError("make_train_chunk: mesh_groups needs the latent size")
 
