@@ -233,7 +233,10 @@ def make_train_chunk(metric: LocalMetric,
   not depend on how steps are grouped into calls or on restarts.
   `unroll=True` unrolls the scan: XLA's CPU backend runs convolutions inside
   a while loop about 30x slower than outside one (measured: 550 vs 17 ms
-  per siamese conv step), so conv metrics unroll a short chunk.
+  per siamese conv step), so conv metrics unroll a short chunk; with
+  `mesh_groups` too they run one jitted step at a time instead
+  (`training.StepwiseChunk`: an unrolled run of Adam steps is not
+  bit-identical across mesh sizes).
   """
   base_key = jax.random.key(seed)
   if mesh_groups and metric.loss_type == "infonce":
@@ -268,10 +271,16 @@ def make_train_chunk(metric: LocalMetric,
                           step=state.step + 1)
     return state, loss
 
+  def summarize(losses):
+    return {"local_metric/loss": jnp.mean(losses)}
+
+  if unroll and mesh_groups:
+    return training.StepwiseChunk(one_step, steps_per_call, summarize)
+
   def chunk(state: training.TrainState, data: PairData):
     state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
                                  None, length=steps_per_call, unroll=unroll)
-    return state, {"local_metric/loss": jnp.mean(losses)}
+    return state, summarize(losses)
 
   return jax.jit(chunk, donate_argnums=0)
 

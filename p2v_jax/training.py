@@ -65,6 +65,39 @@ def update_fn(optimizer: optax.GradientTransformation,
   return mesh_lib.isolated(update) if fenced else update
 
 
+class StepwiseChunk:
+  """`chunk(state, *args) -> (state, summarize(outs))` that runs the jitted
+  `one_step(state, *args) -> (state, out)` (state donated) `steps_per_call`
+  times from Python; `outs` stacks the steps' outputs [steps, ...].
+
+  Under `mesh_groups` the conv learners use this in place of their
+  unrolled chunk: XLA compiles a straight-line run of two or more Adam
+  steps to other bits on one device and on several (measured on the image
+  local metric: parameters 1e-8 apart after one call of two steps; a
+  `lax.scan` loop, or one step per program, gives the same bits), and
+  a conv net inside a scan's loop runs about 30x slower on the CPU.
+  """
+
+  def __init__(self, one_step: Callable, steps_per_call: int,
+               summarize: Callable):
+    self.steps_per_call = steps_per_call
+    self._step = jax.jit(one_step, donate_argnums=0)
+    self._finish = jax.jit(lambda outs: summarize(jnp.stack(outs)))
+
+  def compile(self, state, *args) -> StepwiseChunk:
+    """Compiles the step ahead for these arguments' shapes (as
+    `jax.jit(f).lower(...).compile()`); returns the chunk."""
+    self._step = self._step.lower(state, *args).compile()
+    return self
+
+  def __call__(self, state, *args):
+    outs = []
+    for _ in range(self.steps_per_call):
+      state, out = self._step(state, *args)
+      outs.append(out)
+    return state, self._finish(outs)
+
+
 def _crossed(before: int, after: int, every: int) -> bool:
   """Whether a multiple of `every` lies in (before, after]."""
   return every > 0 and after // every > before // every

@@ -73,3 +73,64 @@ def test_grouped_stages_are_bit_identical_on_four_devices_and_one(tmp_path):
   assert report["identical_neighbors"]
   assert report["max_relative_loss_difference"]["vae"] == 0.0
   assert all(r["own_metric_neighbors_differ"] == 0.0 for r in report["rows"])
+
+
+_IMAGE_CHECK = r"""
+import json, sys
+import jax, numpy as np, optax
+from experiments.configs import nav
+from p2v_jax import local_metric as lm_lib, mesh as mesh_lib, models
+from p2v_jax.baselines import vae
+from p2v_jax.data import pairs as pairs_lib
+from p2v_jax.data.dataset import TrajectoryDataset
+
+rng = np.random.default_rng(0)
+frames = rng.integers(0, 256, (12, 10, 64, 64)).astype(np.uint8)
+ds = TrajectoryDataset(obs=frames.reshape(-1, 64, 64),
+                       traj_id=np.repeat(np.arange(12), 10).astype(np.int32),
+                       t=np.tile(np.arange(10), 12).astype(np.int32))
+config = nav.get_config("c_maze_image,smoke")
+c = config.local_metric
+tables = pairs_lib.build_pair_tables(ds, np.arange(12), c.max_k)
+
+def metric_params(devices):
+  mesh = mesh_lib.data_mesh(devices)
+  metric, params = models.build_local_metric(config, ds.obs, 0)
+  optimizer = optax.adam(c.learning_rate)
+  chunk = lm_lib.make_train_chunk(metric, optimizer, 16, 3, 0, unroll=True,
+                                  mesh=mesh, mesh_groups=2)
+  state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
+  data = mesh_lib.replicate(lm_lib.PairData.from_tables(ds.obs, tables),
+                            mesh)
+  for _ in range(2):
+    state, _ = chunk(state, data)
+  return jax.device_get(state.params)
+
+def vae_params(devices):
+  result = vae.train_vae(ds.obs, steps=6, steps_per_call=3, batch_size=8,
+                         seed=0, mesh=mesh_lib.data_mesh(devices),
+                         mesh_groups=2)
+  return jax.device_get(result.params)
+
+def largest(a, b):
+  return max(float(np.max(np.abs(x - y))) for x, y in zip(
+      jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+
+print(json.dumps({"local_metric": largest(metric_params(1), metric_params(2)),
+                  "vae": largest(vae_params(1), vae_params(2))}))
+"""
+
+
+@pytest.mark.slow
+def test_grouped_conv_trainings_are_bit_identical_on_two_devices_and_one():
+  """The conv learners (image local metric, image VAE) under mesh_groups
+  run one jitted step at a time: an unrolled run of Adam steps compiles
+  to other bits on one device and on two."""
+  env = dict(os.environ,
+             XLA_FLAGS="--xla_force_host_platform_device_count=2")
+  proc = subprocess.run([sys.executable, "-c", _IMAGE_CHECK], cwd=REPO,
+                        env=env, capture_output=True, text=True, timeout=600,
+                        check=False)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  diff = json.loads(proc.stdout.strip().splitlines()[-1])
+  assert diff == {"local_metric": 0.0, "vae": 0.0}

@@ -57,8 +57,9 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
   latent of c_maze images collapses (KL -> 0) before the decoder learns to
   use it.
   `unroll=True` writes the steps out as a Python loop inside the one jit
-  (XLA-CPU runs convolutions inside a while loop ~30x slower); otherwise
-  the steps are a `lax.scan`.
+  (XLA-CPU runs convolutions inside a while loop ~30x slower), or with
+  `mesh_groups` one jitted step at a time (`training.StepwiseChunk`);
+  otherwise the steps are a `lax.scan`.
   """
   base_key = jax.random.key(seed)
 
@@ -98,6 +99,14 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                           step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
+  def summarize(rows):
+    mean = jnp.mean(rows, axis=0)
+    return {"vae/loss": mean[0], "vae/recon_loss": mean[1],
+            "vae/kl": mean[2]}
+
+  if unroll and mesh_groups:
+    return training.StepwiseChunk(one_step, steps_per_call, summarize)
+
   def chunk(state: training.TrainState, constants, obs: jax.Array,
             train_idx: jax.Array):
     if unroll:
@@ -110,9 +119,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
       state, rows = jax.lax.scan(
           lambda s, _: one_step(s, constants, obs, train_idx), state, None,
           length=steps_per_call)
-    mean = jnp.mean(rows, axis=0)
-    return state, {"vae/loss": mean[0], "vae/recon_loss": mean[1],
-                   "vae/kl": mean[2]}
+    return state, summarize(rows)
 
   return jax.jit(chunk, donate_argnums=0)
 
@@ -323,7 +330,9 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       (state, constants, jnp.asarray(obs), jnp.asarray(train_idx)), mesh)
   start = time.perf_counter()
   # compiled ahead, so that steps_per_s counts steps only
-  compiled = chunk.lower(state, constants, obs_dev, idx_dev).compile()
+  compiled = (chunk.compile(state, constants, obs_dev, idx_dev)
+              if isinstance(chunk, training.StepwiseChunk) else
+              chunk.lower(state, constants, obs_dev, idx_dev).compile())
   compiled_at = time.perf_counter()
   state = training.run_resumable(
       stage="vae", state=state,
