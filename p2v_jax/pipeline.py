@@ -310,6 +310,12 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
         f"eval.closed_loop_episodes={config.eval.closed_loop_episodes}: "
         f"closed-loop-v1 executes plans in the navigation simulator, and "
         f"family {config.family!r} has none (set it to 0)")
+  if (config.eval.get("closed_loop_episodes", 0)
+      and config.plan2vec.get("input") == "pixels"):
+    raise ValueError(
+        f"eval.closed_loop_episodes={config.eval.closed_loop_episodes}: the "
+        f"closed-loop agent observes the local metric's conv features, and "
+        f"plan2vec.input='pixels' gives Phi the frames (set it to 0)")
   os.makedirs(workdir, exist_ok=True)
   # a run may resume (or be re-evaluated) with other closed-loop settings:
   # they change nothing trained (results.json records the config used)

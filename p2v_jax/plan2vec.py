@@ -91,7 +91,9 @@ def embed_all(net: Network, params, obs: jax.Array,
   `mesh` (p2v_jax/mesh.py) each chunk's rows are split over its devices
   (chunks padded to a multiple of the device count); with `mesh_groups`
   > 0 each chunk runs as that many fixed slices (`mesh_lib.grouped_rows`:
-  the same bits on every mesh whose size divides it)."""
+  the same bits on every mesh whose size divides it). Images (a conv Phi,
+  `obs` [N, H, W(, C)]) run the chunks as an unrolled loop instead: XLA's
+  CPU backend runs convolutions inside a loop about 30x slower."""
   n = obs.shape[0]
   size = min(n, chunk_size)
   multiple = mesh_groups or (1 if mesh is None else mesh.devices.size)
@@ -100,11 +102,14 @@ def embed_all(net: Network, params, obs: jax.Array,
   padded = jnp.concatenate([obs, jnp.repeat(obs[:1], pad, axis=0)])
   blocks = padded.reshape(-1, size, *obs.shape[1:])
   if mesh_groups:
-    emb = jax.lax.map(lambda b: mesh_lib.grouped_rows(
-        net.bind(params), mesh_groups, mesh, b), blocks)
+    embed_block = lambda b: mesh_lib.grouped_rows(
+        net.bind(params), mesh_groups, mesh, b)
   else:
-    emb = jax.lax.map(
-        lambda b: net.bind(params)(mesh_lib.shard_rows(b, mesh)), blocks)
+    embed_block = lambda b: net.bind(params)(mesh_lib.shard_rows(b, mesh))
+  if obs.ndim > 2:
+    emb = jnp.stack([embed_block(b) for b in blocks])
+  else:
+    emb = jax.lax.map(embed_block, blocks)
   return emb.reshape(-1, emb.shape[-1])[:n]
 
 
@@ -298,16 +303,21 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                   mesh_groups=mesh_groups))
     return jax.lax.scan(
         lambda s, _: one_step(s, obs, graph, target_emb, table),
-        state, None, length=refresh_every)
+        state, None, length=refresh_every, unroll=obs.ndim > 2)
 
   def chunk(state: training.TrainState, obs: jax.Array, graph: Graph,
             table=None):
     if (objective == "distillation") != (table is not None):
       raise ValueError("the distillation objective, and only it, takes a "
                        "shortest-path table (objectives.shortest_path_table)")
+    if obs.ndim > 2 and mesh_groups:
+      raise ValueError("mesh_groups: a conv Phi (images as Phi's input) is "
+                       "not supported; set mesh_groups = 0")
+    # a conv Phi (obs [N, H, W(, C)]) unrolls its steps: conv nets inside a
+    # while loop are about 30x slower on XLA's CPU backend
     state, metrics = jax.lax.scan(
         lambda s, _: refresh_period(s, obs, graph, table), state, None,
-        length=steps_per_call // refresh_every)
+        length=steps_per_call // refresh_every, unroll=obs.ndim > 2)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
   return jax.jit(chunk, donate_argnums=0)

@@ -159,3 +159,67 @@ def test_image_smoke_run_learns(tmp_path):
   assert results["success_rate"] >= results["baselines"]["random"] + 0.5
   assert results["success_rate"] >= results["baselines"]["sptm_1step"] + 0.5
   assert results["heldout_success_rate"] >= 0.7
+
+
+def test_conv_phi_trains_end_to_end_on_frames_without_recompiling():
+  """plan2vec.input='pixels': Phi is a conv net of its own over the frames
+  (models.build_embedding), embed_all runs it over every frame, and a
+  value-iteration chunk trains its conv weights; the second call reuses
+  the compile."""
+  import jax  # pylint: disable=import-outside-toplevel
+  import optax  # pylint: disable=import-outside-toplevel
+  from p2v_jax import graph as graph_lib  # pylint: disable=import-outside-toplevel
+  from p2v_jax import models, plan2vec  # pylint: disable=import-outside-toplevel
+  config = nav.get_config("c_maze_image,smoke")
+  config.plan2vec.input = "pixels"
+  config.plan2vec.latent = 8
+  frames = random_images(12, seed=3)
+  inputs = models.phi_inputs(config, None, None, frames)
+  assert inputs is frames
+  net, params = models.build_embedding(config, inputs, 0)
+  assert isinstance(net.bind(params), nets.ConvEncoder)
+  emb = np.asarray(plan2vec.embed_all(net, params, frames, chunk_size=5))
+  np.testing.assert_allclose(emb, np.asarray(net.bind(params)(frames)),
+                             rtol=1e-5, atol=1e-5)
+  nodes = np.arange(12)
+  valid = np.stack([nodes > 0, nodes < 11], axis=1)
+  idx = np.where(valid, np.stack([nodes - 1, nodes + 1], axis=1),
+                 nodes[:, None]).astype(np.int32)
+  graph = graph_lib.from_neighbors(idx, np.ones((12, 2), np.float32), valid)
+  optimizer = optax.adam(1e-3)
+  chunk = plan2vec.make_train_chunk(
+      net, optimizer, uniform_batch=8, rollout_agents=2, rollout_horizon=4,
+      epsilon=0.3, her_fraction=0.5, target_tau=1.0, steps_per_call=4,
+      refresh_every=2, seed=0, huber_delta=1.0)
+  before = jax.tree_util.tree_map(np.array, params)
+  # a copy: the chunk donates its state
+  state = plan2vec.init_state(jax.tree_util.tree_map(jax.numpy.array, params),
+                              optimizer)
+  frames_dev = jax.numpy.asarray(frames)
+  state, metrics = chunk(state, frames_dev, graph)
+  state, metrics = chunk(state, frames_dev, graph)
+  assert np.isfinite(float(metrics["plan2vec/loss"]))
+  assert int(state.step) == 8
+  assert chunk._cache_size() == 1
+  kernel_moved = [
+      float(np.max(np.abs(np.asarray(a) - b))) for a, b in zip(
+          jax.tree_util.tree_leaves(state.params),
+          jax.tree_util.tree_leaves(before)) if b.ndim >= 2]
+  # every kernel, both convs' included (the output bias cancels in
+  # d = ||Phi(x) - Phi(g)|| and gets no gradient)
+  assert len(kernel_moved) == 4 and min(kernel_moved) > 0
+  with pytest.raises(ValueError, match="not supported"):
+    plan2vec.make_train_chunk(
+        net, optimizer, uniform_batch=8, rollout_agents=2, rollout_horizon=4,
+        epsilon=0.3, her_fraction=0.5, target_tau=1.0, steps_per_call=4,
+        refresh_every=2, seed=0, huber_delta=1.0, mesh_groups=2)(
+            state, frames_dev, graph)
+
+
+def test_conv_phi_refuses_the_closed_loop_before_training(tmp_path):
+  config = nav.get_config("c_maze_image,smoke")
+  config.plan2vec.input = "pixels"
+  config.eval.closed_loop_episodes = 4
+  with pytest.raises(ValueError, match="plan2vec.input='pixels'"):
+    pipeline.train_and_evaluate(config, str(tmp_path / "run"), make_dataset)
+  assert not (tmp_path / "run").exists()

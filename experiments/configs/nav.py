@@ -84,7 +84,9 @@ def get_config(arg: str = "c_maze_state") -> ml_collections.ConfigDict:
   c.graph.num_candidates = 256
 
   c.plan2vec = ml_collections.ConfigDict()
-  # images: an MLP head over the siamese metric's frozen conv encoder
+  # images: an MLP head over the siamese metric's frozen conv encoder, or
+  # "pixels": a conv Phi of its own trained end to end by value iteration
+  # (then refresh_every > 1: each refresh runs it over every frame)
   c.plan2vec.input = "local_metric_features"
   c.plan2vec.latent = 64  # measured: RESULTS.md, latent sweep
   c.plan2vec.hidden = (128, 128)
