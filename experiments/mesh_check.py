@@ -88,7 +88,8 @@ def search(mesh, ds, config, metric, params):
 
 
 def train_phi(mesh, config, inputs, graph, steps):
-  """Plan2Vec's chunk losses on `mesh`."""
+  """Plan2Vec's chunk losses and mean Bellman targets (a logged
+  diagnostic) on `mesh`."""
   # pylint: disable=import-outside-toplevel
   from p2v_jax import mesh as mesh_lib
   from p2v_jax import models
@@ -105,11 +106,12 @@ def train_phi(mesh, config, inputs, graph, steps):
       huber_delta=p.huber_delta, mesh=mesh, mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
   obs, graph = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
-  losses = []
+  losses, targets = [], []
   for _ in range(steps // PER_CALL):
     state, metrics = chunk(state, obs, graph)
     losses.append(float(metrics["plan2vec/loss"]))
-  return losses
+    targets.append(float(metrics["plan2vec/mean_target"]))
+  return losses, targets
 
 
 def train_vae(mesh, ds, steps):
@@ -175,14 +177,16 @@ def main(argv):
   # end to end: the search with each mesh's own trained metric
   own = [search(m, ds, config, metric, t[1])["idx"]
          for m, t in zip(meshes, trained)]
-  rows = [dict(devices=size, local_metric=t[2], plan2vec=p, vae=v,
+  rows = [dict(devices=size, local_metric=t[2], plan2vec=p[0],
+               plan2vec_mean_target=p[1], vae=v,
                neighbors_sha256=_sha(f["idx"]),
                own_metric_neighbors_differ=float(np.mean(o != own[0])))
           for size, t, p, v, f, o in zip(sizes, trained, phi, vaes, found,
                                          own)]
   base = rows[0]
   worst = {k: max(_relative(r[k], base[k]) for r in rows)
-           for k in ("local_metric", "plan2vec", "vae")}
+           for k in ("local_metric", "plan2vec", "plan2vec_mean_target",
+                     "vae")}
   same = all(r["neighbors_sha256"] == base["neighbors_sha256"] for r in rows)
   param_diff = max(
       float(np.max(np.abs(a - b))) for t in trained[1:]
@@ -198,8 +202,8 @@ def main(argv):
   if _OUT.value:
     from p2v_jax import files
     files.write_text(_OUT.value, text + "\n")
-  required = ["local_metric"] + (["plan2vec", "vae"] if _GROUPS.value
-                                 else [])
+  required = ["local_metric"] + (
+      ["plan2vec", "plan2vec_mean_target", "vae"] if _GROUPS.value else [])
   ok = all(worst[k] <= _TOLERANCE.value for k in required)
   return 0 if ok and same else 1
 

@@ -290,6 +290,10 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
         grads, state.opt_state, state.params, state.target_params)
     state = state.replace(params=params, target_params=target_params,
                           opt_state=opt_state, step=state.step + 1)
+    if mesh_groups and mesh is not None:
+      # the diagnostic's sum in one order on every mesh: whole on each device
+      target = jax.lax.with_sharding_constraint(target,
+                                                mesh_lib.replicated(mesh))
     finite = jnp.isfinite(target)
     metrics = {"plan2vec/loss": loss,
                "plan2vec/abs_residual": jnp.mean(jnp.abs(residual)),
