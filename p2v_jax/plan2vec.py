@@ -305,9 +305,15 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     target_emb = jax.lax.stop_gradient(
         embed_all(net, state.target_params, obs, mesh=mesh,
                   mesh_groups=mesh_groups))
+    if obs.ndim > 2:  # a conv Phi: the steps written out (see `chunk`)
+      rows = []
+      for _ in range(refresh_every):
+        state, row = one_step(state, obs, graph, target_emb, table)
+        rows.append(row)
+      return state, jax.tree_util.tree_map(lambda *r: jnp.stack(r), *rows)
     return jax.lax.scan(
         lambda s, _: one_step(s, obs, graph, target_emb, table),
-        state, None, length=refresh_every, unroll=obs.ndim > 2)
+        state, None, length=refresh_every)
 
   def chunk(state: training.TrainState, obs: jax.Array, graph: Graph,
             table=None):
@@ -317,11 +323,21 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     if obs.ndim > 2 and mesh_groups:
       raise ValueError("mesh_groups: a conv Phi (images as Phi's input) is "
                        "not supported; set mesh_groups = 0")
-    # a conv Phi (obs [N, H, W(, C)]) unrolls its steps: conv nets inside a
-    # while loop are about 30x slower on XLA's CPU backend
-    state, metrics = jax.lax.scan(
-        lambda s, _: refresh_period(s, obs, graph, table), state, None,
-        length=steps_per_call // refresh_every, unroll=obs.ndim > 2)
+    periods = steps_per_call // refresh_every
+    if obs.ndim > 2:
+      # a conv Phi (obs [N, H, W(, C)]) writes its steps out as a Python
+      # loop: XLA's CPU backend runs its convolutions inside a scan about
+      # 30x slower, even a scan with unroll=True (measured: 22 s against
+      # 0.66 s for one step of 512 pairs on 64x64 frames)
+      rows = []
+      for _ in range(periods):
+        state, row = refresh_period(state, obs, graph, table)
+        rows.append(row)
+      metrics = jax.tree_util.tree_map(lambda *r: jnp.concatenate(r), *rows)
+    else:
+      state, metrics = jax.lax.scan(
+          lambda s, _: refresh_period(s, obs, graph, table), state, None,
+          length=periods)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
   return jax.jit(chunk, donate_argnums=0)
