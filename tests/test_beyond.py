@@ -72,3 +72,49 @@ def test_bad_beyond_input_is_refused(tmp_path):
   with pytest.raises(ValueError, match="smoke"):
     beyond_configs.get_config("big")
   assert isinstance(beyond_configs.get_config(), ml_collections.ConfigDict)
+
+
+def _row(column, head, objective, planner, feasible, seconds, seeds=(0,)):
+  return dict(column=column, head=head, objective=objective, planner=planner,
+              latent=64, seeds=list(seeds), success=feasible,
+              feasible_success=feasible, seconds=seconds,
+              feasible_hop_fraction=1.0, path_ratio=1.0,
+              triangle_violation_rate=0.0, asymmetry=0.0,
+              today=(head, objective, planner) == beyond.TODAY)
+
+
+def test_default_switch_needs_a_win_on_every_column():
+  rows = [
+      _row("a", "l2", "value_iteration", "greedy", 0.50, 100),
+      _row("b", "l2", "value_iteration", "greedy", 0.20, 100),
+      # +10 and +6 points, within 2x: qualifies
+      _row("a", "l2", "expectile", "greedy", 0.60, 150),
+      _row("b", "l2", "expectile", "greedy", 0.26, 190),
+      # +30 on a, +4 on b: fails b's bar
+      _row("a", "iqe", "value_iteration", "astar", 0.80, 110),
+      _row("b", "iqe", "value_iteration", "astar", 0.24, 110),
+      # +20 on both, 2.5x on a: too slow
+      _row("a", "mrn", "value_iteration", "greedy", 0.70, 250),
+      _row("b", "mrn", "value_iteration", "greedy", 0.40, 120),
+      # only on one column: not a candidate
+      _row("a", "l1", "value_iteration", "greedy", 0.99, 100),
+      # another seed set than today's: not compared
+      _row("b", "l1", "value_iteration", "greedy", 0.99, 100, seeds=(0, 1)),
+  ]
+  switch = beyond.default_switch(rows)
+  assert switch["columns"] == ["a", "b"]
+  assert switch["winner"] == ("l2", "expectile", "greedy")
+  by = {tuple(c["combination"]): c for c in switch["candidates"]}
+  assert set(by) == {("l2", "expectile", "greedy"),
+                     ("iqe", "value_iteration", "astar"),
+                     ("mrn", "value_iteration", "greedy")}
+  assert by[("iqe", "value_iteration", "astar")]["gains"] == {"a": 30.0,
+                                                              "b": 4.0}
+  assert not by[("iqe", "value_iteration", "astar")]["qualifies"]
+  assert by[("mrn", "value_iteration", "greedy")]["ratios"]["a"] == 2.5
+  assert not by[("mrn", "value_iteration", "greedy")]["qualifies"]
+  assert "Default switch: l2, expectile, greedy" in beyond.markdown(rows)
+  # without the qualifying rows nothing switches
+  rest = [r for r in rows if r["objective"] != "expectile"]
+  assert beyond.default_switch(rest)["winner"] is None
+  assert "Default switch: none" in beyond.markdown(rest)

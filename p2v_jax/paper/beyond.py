@@ -311,6 +311,50 @@ def verdict(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
   return out
 
 
+SWITCH_POINTS = 5.0  # the issue's bar: feasible-only gain on every column
+SWITCH_SECONDS_RATIO = 2.0  # at most this times today's wall time
+
+
+def default_switch(rows: list[dict[str, Any]]) -> dict[str, Any]:
+  """Whether one (head, objective, planner) wins on every column.
+
+  A combination qualifies when, on every column of `rows`, its row at
+  today's latent and seeds beats today's row by >= SWITCH_POINTS of
+  feasible-only success at <= SWITCH_SECONDS_RATIO of its wall time.
+  Returns {"winner": (head, objective, planner) or None, "columns": [...],
+  "candidates": [{"combination", "gains", "ratios", "qualifies"}, ...]}
+  (candidates: combinations measured on every column, best mean gain
+  first)."""
+  today = {r["column"]: r for r in rows if r["today"]}
+  columns = list(today)
+  measured: dict[tuple, dict[str, dict[str, Any]]] = {}
+  for r in rows:
+    t = today.get(r["column"])
+    if (t is None or r["latent"] != t["latent"]
+        or sorted(r["seeds"]) != sorted(t["seeds"])):
+      continue
+    measured.setdefault((r["head"], r["objective"], r["planner"]),
+                        {})[r["column"]] = r
+  candidates = []
+  for combo, by_column in measured.items():
+    if len(by_column) != len(columns) or combo == TODAY:
+      continue
+    gains = {c: round(100 * (by_column[c]["feasible_success"]
+                             - today[c]["feasible_success"]), 1)
+             for c in columns}
+    ratios = {c: round(by_column[c]["seconds"] / today[c]["seconds"], 2)
+              for c in columns}
+    candidates.append(dict(
+        combination=list(combo), gains=gains, ratios=ratios,
+        qualifies=all(gains[c] >= SWITCH_POINTS
+                      and ratios[c] <= SWITCH_SECONDS_RATIO
+                      for c in columns)))
+  candidates.sort(key=lambda c: -float(np.mean(list(c["gains"].values()))))
+  winners = [c for c in candidates if c["qualifies"]]
+  return dict(winner=tuple(winners[0]["combination"]) if winners else None,
+              columns=columns, candidates=candidates)
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
   """The verdict per column, then one table per column: success,
   feasible-only success, path ratio and seconds of every combination,
@@ -326,6 +370,23 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         f"{b['head']}, {b['objective']}, {b['planner']} | "
         f"{_fmt(v['best_success'])} / {_fmt(v['best_feasible_success'])} | "
         f"{v['gain_points']:+.1f} | {v['seconds_ratio']:.2f} |")
+  out.append("")
+  switch = default_switch(rows)
+  if switch["winner"] is None:
+    out.append(f"Default switch: none. No combination measured on every "
+               f"column gains >= {SWITCH_POINTS:g} points of feasible-only "
+               f"success on each at <= {SWITCH_SECONDS_RATIO:g}x wall time.")
+  else:
+    out.append("Default switch: " + ", ".join(switch["winner"]) + " wins on "
+               "every column.")
+  if switch["candidates"]:
+    out += ["", "| combination | " + " | ".join(
+        f"{c}: gain (ratio)" for c in switch["columns"]) + " |",
+            "|---" * (1 + len(switch["columns"])) + "|"]
+    for c in switch["candidates"][:5]:
+      out.append("| " + ", ".join(c["combination"]) + " | " + " | ".join(
+          f"{c['gains'][col]:+.1f} ({c['ratios'][col]:.2f})"
+          for col in switch["columns"]) + " |")
   out.append("")
   for column in dict.fromkeys(r["column"] for r in rows):
     mine = sorted((r for r in rows if r["column"] == column),
