@@ -216,6 +216,11 @@ def batch_infonce_loss(metric: LocalMetric, params, obs_a: jax.Array,
   return jnp.mean(jax.vmap(infonce_loss)(rolled))
 
 
+def _summarize(losses: jax.Array) -> dict[str, jax.Array]:
+  """[steps] losses -> the chunk's logged mean."""
+  return {"local_metric/loss": jnp.mean(losses)}
+
+
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
                      batch_size: int, steps_per_call: int, seed: int,
@@ -271,16 +276,13 @@ def make_train_chunk(metric: LocalMetric,
                           step=state.step + 1)
     return state, loss
 
-  def summarize(losses):
-    return {"local_metric/loss": jnp.mean(losses)}
-
   if unroll and mesh_groups:
-    return training.StepwiseChunk(one_step, steps_per_call, summarize)
+    return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, data: PairData):
     state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
                                  None, length=steps_per_call, unroll=unroll)
-    return state, summarize(losses)
+    return state, _summarize(losses)
 
   return jax.jit(chunk, donate_argnums=0)
 

@@ -10,6 +10,7 @@ given a Checkpointer, checkpoints and resumes.
 from __future__ import annotations
 
 from collections.abc import Callable
+import functools
 import os
 from typing import Any
 
@@ -82,7 +83,7 @@ class StepwiseChunk:
                summarize: Callable):
     self.steps_per_call = steps_per_call
     self._step = jax.jit(one_step, donate_argnums=0)
-    self._finish = jax.jit(lambda outs: summarize(jnp.stack(outs)))
+    self._summarize = summarize
 
   def compile(self, state, *args) -> StepwiseChunk:
     """Compiles the step ahead for these arguments' shapes (as
@@ -95,7 +96,14 @@ class StepwiseChunk:
     for _ in range(self.steps_per_call):
       state, out = self._step(state, *args)
       outs.append(out)
-    return state, self._finish(outs)
+    return state, _stack_and_summarize(self._summarize, outs)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _stack_and_summarize(summarize: Callable, outs: list) -> Any:
+  """`summarize(stack(outs))`, jitted once per `summarize` (a module-level
+  function, so every chunk and every training shares the compile)."""
+  return summarize(jnp.stack(outs))
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

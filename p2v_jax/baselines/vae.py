@@ -36,6 +36,13 @@ from p2v_jax.metric_writer import MetricWriter
 METRIC_KEYS = ("recon_loss", "kl", "elbo")
 
 
+def _summarize(rows: jax.Array) -> dict[str, jax.Array]:
+  """[steps, 3] (loss, recon, kl) -> the chunk's logged means."""
+  mean = jnp.mean(rows, axis=0)
+  return {"vae/loss": mean[0], "vae/recon_loss": mean[1],
+          "vae/kl": mean[2]}
+
+
 def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                      *, batch_size: int, steps_per_call: int, beta: float,
                      kl_warmup_steps: int, unroll: bool, seed: int,
@@ -99,13 +106,8 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                           step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
-  def summarize(rows):
-    mean = jnp.mean(rows, axis=0)
-    return {"vae/loss": mean[0], "vae/recon_loss": mean[1],
-            "vae/kl": mean[2]}
-
   if unroll and mesh_groups:
-    return training.StepwiseChunk(one_step, steps_per_call, summarize)
+    return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, constants, obs: jax.Array,
             train_idx: jax.Array):
@@ -119,7 +121,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
       state, rows = jax.lax.scan(
           lambda s, _: one_step(s, constants, obs, train_idx), state, None,
           length=steps_per_call)
-    return state, summarize(rows)
+    return state, _summarize(rows)
 
   return jax.jit(chunk, donate_argnums=0)
 
