@@ -282,9 +282,12 @@ def _timed(timings: dict, name: str, fn):
   return out
 
 
-def train(config, workdir: str, timings: dict | None = None) -> Trained:
-  """Data -> local metric -> graph -> Phi -> controller, each stage
-  resuming from (or, when finished, restoring) its checkpoint."""
+def train(config, workdir: str, timings: dict | None = None,
+          shared_only: bool = False) -> Trained | None:
+  """Data -> local metric -> graph -> controller -> Phi, each stage
+  resuming from (or, when finished, restoring) its checkpoint. With
+  `shared_only`, stops (returning None) before Phi: what every Phi of
+  `experiments.beyond` shares (the controller never reads Phi)."""
   timings = {} if timings is None else timings
   os.makedirs(workdir, exist_ok=True)
   pipeline.write_config(config, workdir, check_only=True,
@@ -311,9 +314,6 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
   graph_stats = graph_lib.summary(graph, node_ds.traj_id)
   graph_stats["search_seconds"] = search_seconds
   log(f"[graph] {graph_stats}")
-  inputs = models.phi_inputs(config, metric, lm_params, node_ds.obs)
-  net, params = timed("plan2vec", lambda: pipeline.train_plan2vec(
-      config, inputs, graph, workdir, writer))
   c = config.controller
   control_data = controller_data(config, data, reader)
   control = timed("controller", lambda: controller_lib.train(
@@ -322,6 +322,11 @@ def train(config, workdir: str, timings: dict | None = None) -> Trained:
       max_offset=c.max_offset, steps=c.steps, batch_size=c.batch_size,
       learning_rate=c.learning_rate, seed=config.seed + 11, workdir=workdir,
       writer=writer, quiet=config.quiet))
+  if shared_only:
+    return None
+  inputs = models.phi_inputs(config, metric, lm_params, node_ds.obs)
+  net, params = timed("plan2vec", lambda: pipeline.train_plan2vec(
+      config, inputs, graph, workdir, writer))
   agent = build_agent(config, metric, lm_params, net, params, inputs, graph,
                       control)
   files.save_npy(os.path.join(workdir, "embedding.npy"),
@@ -337,7 +342,8 @@ def with_agent_settings(trained: Trained, config) -> Trained:
       trained.agent, prefilter=a.prefilter, lookahead=a.lookahead,
       full_speed=a.full_speed, margin=a.margin,
       commit_to_goal=a.commit_to_goal, hold_steps=a.hold_steps,
-      prune_after=a.prune_after))
+      prune_after=a.prune_after, planner=a.get("planner", "greedy"),
+      planner_depth=a.get("planner_depth", 2)))
 
 
 def validation_visits(config) -> np.ndarray | None:

@@ -19,7 +19,8 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
   c.columns = (("c_maze_state_smoke",) if smoke else
                ("streetlearn_medium", "image_1000_heldout", "rope",
-                "four_rooms_image"))
+                "four_rooms_image", "ogbench_giant_stitch",
+                "ogbench_teleport"))
   c.combinations = (
       ("l2", "value_iteration"), ("l1", "value_iteration"),
       ("mrn", "value_iteration"), ("iqe", "value_iteration"),

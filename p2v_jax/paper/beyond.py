@@ -12,6 +12,11 @@ A row's `seconds` is the wall time of that method end to end: the base's
 data, local-metric and graph stages, the run's Phi training and the
 planner's own planning time (the shared stages counted in full for every
 method, as a user running just that method would pay them).
+
+The OGBench columns are executed instead: the base also trains the
+controller, and each planner drives the agent in OGBench's simulator on its
+5 tasks (beyond_executed.py, which says what feasible-only success and path
+ratio mean there).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 
 from p2v_jax import files
 from p2v_jax import pipeline
+from p2v_jax.paper import beyond_executed
 from p2v_jax.paper import seed_sweeps
 
 # name -> (experiments/configs module, its get_config arg, overrides, the
@@ -39,6 +45,13 @@ COLUMNS = {
                            "success_rate"),
     "four_rooms_image": ("nav", "four_rooms_image", (), "success_rate"),
     "c_maze_state_smoke": ("nav", "c_maze_state,smoke", (), "success_rate"),
+    # executed in OGBench's simulator (beyond_executed.py)
+    "ogbench_giant_stitch": ("ogbench", "pointmaze-giant-stitch-v0", (),
+                             "success_rate"),
+    "ogbench_teleport": ("ogbench", "pointmaze-teleport-navigate-v0", (),
+                         "success_rate"),
+    "ogbench_medium_smoke": ("ogbench", "pointmaze-medium-navigate-v0,smoke",
+                             ("eval.episodes_per_task=1",), "success_rate"),
 }
 
 TODAY = ("l2", "value_iteration", "greedy")
@@ -46,6 +59,12 @@ SHARED = ("dataset.npz", "heldout.npz", "graph.npz")
 SHARED_STAGES = ("data", "local_metric", "graph")
 
 GetConfig = Callable[[str, str], ml_collections.ConfigDict]
+
+
+def is_executed(column: str) -> bool:
+  """Whether `column`'s planners drive an agent in a simulator
+  (beyond_executed.py) rather than walk the learned graph."""
+  return COLUMNS[column][0] == "ogbench"
 
 
 def column_config(get_config: GetConfig, column: str, seed: int,
@@ -57,8 +76,11 @@ def column_config(get_config: GetConfig, column: str, seed: int,
   module, arg, column_overrides, _ = COLUMNS[column]
   config = get_config(module, arg)
   config.seed, config.quiet, config.figures = seed, True, False
-  config.eval.baselines = ()
-  config.eval.closed_loop_episodes = 0
+  if is_executed(column):
+    beyond_executed.column_config(config)
+  else:
+    config.eval.baselines = ()
+    config.eval.closed_loop_episodes = 0
   seed_sweeps.apply_overrides(config, list(column_overrides) +
                               list(overrides))
   return config
@@ -93,17 +115,29 @@ def base_run(config, base: str, make_dataset, log) -> dict[str, float]:
   return files.reuse_or_run(os.path.join(base, "timings.json"), run)
 
 
+def _base(column: str, config, base: str, make_dataset,
+          log) -> dict[str, float]:
+  if is_executed(column):
+    return beyond_executed.base_run(config, base, log)
+  return base_run(config, base, make_dataset, log)
+
+
 def run_combination(config, base: str, run_dir: str, make_dataset,
                     make_heldout, head: str, objective: str,
                     planners: tuple[str, ...],
-                    latent: int | None = None) -> dict[str, Any]:
-  """One (head, objective) Phi on the base's graph, scored by `planners`."""
+                    latent: int | None = None,
+                    executed: bool = False) -> dict[str, Any]:
+  """One (head, objective) Phi on the base's graph, scored by `planners`
+  (`executed`: in the simulator, beyond_executed.run_combination)."""
   config = ml_collections.ConfigDict(config.to_dict())
   config.plan2vec.head, config.plan2vec.objective = head, objective
   if latent is not None:
     config.plan2vec.latent = latent
   if head == "iqe" and config.plan2vec.latent % config.plan2vec.iqe_component:
     config.plan2vec.iqe_component = config.plan2vec.latent  # one component
+  if executed:
+    return beyond_executed.run_combination(config, base, run_dir,
+                                           tuple(planners))
   config.eval.planner = planners[0]
   config.eval.planners = tuple(planners)
   _share(base, run_dir)
@@ -197,12 +231,14 @@ def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
       default_latent[column] = config.plan2vec.latent
       root = os.path.join(workdir, column, f"seed{seed}")
       base = os.path.join(root, "base")
-      base_seconds = sum(base_run(config, base, make_dataset, log).values())
+      base_seconds = sum(_base(column, config, base, make_dataset,
+                               log).values())
       for head, objective in sweep.combinations:
         run_dir = os.path.join(root, f"{head}-{objective}")
         results = run_combination(config, base, run_dir, make_dataset,
                                   make_heldout, head, objective,
-                                  tuple(sweep.planners))
+                                  tuple(sweep.planners),
+                                  executed=is_executed(column))
         rows = rows_of(results, column, seed, head, objective, base_seconds,
                        config.plan2vec.latent)
         per_seed.extend(rows)
@@ -220,14 +256,16 @@ def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
                                tuple(sweep.overrides))
         root = os.path.join(workdir, column, f"seed{seed}")
         base = os.path.join(root, "base")
-        base_seconds = sum(base_run(config, base, make_dataset, log).values())
+        base_seconds = sum(_base(column, config, base, make_dataset,
+                                 log).values())
         for latent in sweep.latents:
           if latent == default_latent[column]:
             continue  # the main grid's run
           run_dir = os.path.join(root, f"{head}-{objective}-latent{latent}")
           results = run_combination(config, base, run_dir, make_dataset,
                                     make_heldout, head, objective,
-                                    (planner,), latent)
+                                    (planner,), latent,
+                                    executed=is_executed(column))
           per_seed.extend(rows_of(results, column, seed, head, objective,
                                   base_seconds, latent))
     rows = aggregate(per_seed)
