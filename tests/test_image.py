@@ -140,10 +140,11 @@ def test_image_smoke_run_learns(tmp_path):
   config.quiet = True
   config.figures = False
   # shorter than the smoke config (the suite's 10-minute budget)
-  config.local_metric.steps = 1000
+  config.local_metric.steps = 500
   config.plan2vec.steps = 1000
   config.eval.episodes = 100
-  config.eval.vae_steps = 100
+  # the baselines the asserts read (the image VAE: tests/test_vae.py)
+  config.eval.baselines = ("random", "sptm_1step")
   # a few closed-loop-v1 episodes from rendered frames (the key, not a score)
   config.eval.closed_loop_episodes = 4
   config.eval.closed_loop_steps = 30
