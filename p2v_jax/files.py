@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 import contextlib
 import json
 import os
+import shutil
 import subprocess
 import tempfile
 from typing import Any, IO
@@ -211,3 +212,22 @@ def enable_compile_cache(path: str | None = None) -> str | None:
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
   return path
+
+
+def share_files(src_dir: str, dst_dir: str, names: tuple[str, ...],
+                trees: tuple[str, ...] = ()) -> None:
+  """Puts SRC_DIR's files `names` (those that exist) into DST_DIR as hard
+  links (copies where the file system refuses), and copies its folders
+  `trees`; what DST_DIR already has is left alone."""
+  os.makedirs(dst_dir, exist_ok=True)
+  for name in names:
+    src, dst = os.path.join(src_dir, name), os.path.join(dst_dir, name)
+    if os.path.exists(src) and not os.path.exists(dst):
+      try:
+        os.link(src, dst)
+      except OSError:
+        shutil.copy2(src, dst)
+  for name in trees:
+    dst = os.path.join(dst_dir, name)
+    if not os.path.exists(dst):
+      shutil.copytree(os.path.join(src_dir, name), dst)

@@ -25,7 +25,6 @@ from collections.abc import Callable
 import functools
 import json
 import os
-import shutil
 from typing import Any
 
 import ml_collections
@@ -89,18 +88,8 @@ def column_config(get_config: GetConfig, column: str, seed: int,
 def _share(base: str, run_dir: str) -> None:
   """Copies (hard-links where it can) the base's data, graph and local
   metric into a new run folder, so the pipeline restores them."""
-  os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
-  for name in SHARED:
-    src, dst = os.path.join(base, name), os.path.join(run_dir, name)
-    if os.path.exists(src) and not os.path.exists(dst):
-      try:
-        os.link(src, dst)
-      except OSError:
-        shutil.copy2(src, dst)
-  src = os.path.join(base, "checkpoints", "local_metric")
-  dst = os.path.join(run_dir, "checkpoints", "local_metric")
-  if not os.path.exists(dst):
-    shutil.copytree(src, dst)
+  files.share_files(base, run_dir, SHARED,
+                    (os.path.join("checkpoints", "local_metric"),))
 
 
 def base_run(config, base: str, make_dataset, log) -> dict[str, float]:

@@ -27,7 +27,6 @@ results.json keep each planner's mean episode steps instead.
 from __future__ import annotations
 
 import os
-import shutil
 from typing import Any
 
 import ml_collections
@@ -74,19 +73,8 @@ def base_run(config, base: str, log) -> dict[str, float]:
 def _share(base: str, run_dir: str) -> None:
   """Copies (hard-links where it can) the base's graph, cover and
   checkpoints into a new run folder, so the pipeline restores them."""
-  os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
-  for name in SHARED_FILES:
-    src, dst = os.path.join(base, name), os.path.join(run_dir, name)
-    if os.path.exists(src) and not os.path.exists(dst):
-      try:
-        os.link(src, dst)
-      except OSError:
-        shutil.copy2(src, dst)
-  for name in SHARED_CHECKPOINTS:
-    src = os.path.join(base, "checkpoints", name)
-    dst = os.path.join(run_dir, "checkpoints", name)
-    if not os.path.exists(dst):
-      shutil.copytree(src, dst)
+  files.share_files(base, run_dir, SHARED_FILES, tuple(
+      os.path.join("checkpoints", name) for name in SHARED_CHECKPOINTS))
 
 
 def planner_config(config, planner: str) -> ml_collections.ConfigDict:
