@@ -21,9 +21,11 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # checkpoint on a 2-process run is experiments.resume_check's, RESULTS.md)
 TINY = ["--config=experiments/configs/nav.py:c_maze_state,smoke",
         "--config.data.n_rollouts=20",
-        "--config.local_metric.steps=200",
-        "--config.local_metric.checkpoint_every=100",
-        "--config.plan2vec.steps=100", "--config.plan2vec.checkpoint_every=50",
+        "--config.local_metric.steps=100",
+        "--config.local_metric.steps_per_call=50",
+        "--config.local_metric.checkpoint_every=50",
+        "--config.plan2vec.steps=50", "--config.plan2vec.steps_per_call=25",
+        "--config.plan2vec.checkpoint_every=25",
         "--config.eval.episodes=20", "--config.eval.baselines=('random',)",
         # the closed loop's controller trains outside the mesh, in every
         # process: its checkpoints are process-local arrays

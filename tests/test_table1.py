@@ -77,11 +77,12 @@ def test_margins_with_dqn_and_without():
 
 
 # The suite's cells take nav.py's smoke configs, shortened further through
-# --config.cell_overrides (the suite's 10-minute budget). Measured at these settings: plan2vec 1.00, random 0.05,
-# sptm_1step 0.23 on open_room state seed 0 (2000 / 2000 steps: 0.995).
-SHORT_CELLS = {"local_metric.steps": 1000, "plan2vec.steps": 500,
-               "plan2vec.checkpoint_every": 500, "eval.episodes": 100,
-               "eval.vae_steps": 100}
+# --config.cell_overrides (the suite's 10-minute budget). Measured at these
+# settings: plan2vec 0.983, random 0.067, sptm_1step 0.25 on open_room state
+# seed 0 (1000 / 500 steps: 1.00; 2000 / 2000 steps: 0.995).
+SHORT_CELLS = {"local_metric.steps": 400, "plan2vec.steps": 250,
+               "plan2vec.checkpoint_every": 250, "eval.episodes": 60,
+               "eval.vae_steps": 50}
 
 
 @pytest.mark.slow
