@@ -236,12 +236,12 @@ def make_train_chunk(metric: LocalMetric,
 
   Each step draws its batch from `fold_in(key(seed), step)`, so results do
   not depend on how steps are grouped into calls or on restarts.
-  `unroll=True` unrolls the scan: XLA's CPU backend runs convolutions inside
-  a while loop about 30x slower than outside one (measured: 550 vs 17 ms
-  per siamese conv step), so conv metrics unroll a short chunk; with
-  `mesh_groups` too they run one jitted step at a time instead
-  (`training.StepwiseChunk`: an unrolled run of Adam steps is not
-  bit-identical across mesh sizes).
+  `unroll=True` (conv metrics) runs one jitted step at a time instead of a
+  scan (`training.StepwiseChunk`): XLA's CPU backend runs convolutions
+  inside a while loop about 30x slower than outside one (measured: 550 vs
+  17 ms per siamese conv step), and one step compiles in a fraction of an
+  unrolled chunk's time (2.6 s against 9.2 s for 10 image steps) and gives
+  the same bits on every mesh size under `mesh_groups`.
   """
   base_key = jax.random.key(seed)
   if mesh_groups and metric.loss_type == "infonce":
@@ -276,12 +276,12 @@ def make_train_chunk(metric: LocalMetric,
                           step=state.step + 1)
     return state, loss
 
-  if unroll and mesh_groups:
+  if unroll:
     return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, data: PairData):
     state, losses = jax.lax.scan(lambda s, _: one_step(s, data), state,
-                                 None, length=steps_per_call, unroll=unroll)
+                                 None, length=steps_per_call)
     return state, _summarize(losses)
 
   return jax.jit(chunk, donate_argnums=0)

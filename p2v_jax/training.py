@@ -71,12 +71,13 @@ class StepwiseChunk:
   `one_step(state, *args) -> (state, out)` (state donated) `steps_per_call`
   times from Python; `outs` stacks the steps' outputs [steps, ...].
 
-  Under `mesh_groups` the conv learners use this in place of their
-  unrolled chunk: XLA compiles a straight-line run of two or more Adam
-  steps to other bits on one device and on several (measured on the image
-  local metric: parameters 1e-8 apart after one call of two steps; a
-  `lax.scan` loop, or one step per program, gives the same bits), and
-  a conv net inside a scan's loop runs about 30x slower on the CPU.
+  The conv learners (image local metric, image VAE) train this way: a conv
+  net inside a scan's loop runs about 30x slower on the CPU, an unrolled
+  chunk compiles in about 1 s per step written out (one step compiles
+  once), and XLA compiles a straight-line run of two or more Adam steps to
+  other bits on one device and on several (measured on the image local
+  metric: parameters 1e-8 apart after one call of two steps; one step per
+  program gives the same bits under `mesh_groups`).
   """
 
   def __init__(self, one_step: Callable, steps_per_call: int,

@@ -20,7 +20,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # themselves) and in the binaries the tests start (they inherit the
 # variable); a cache hit still goes through tracing, so compile counting
 # below is unaffected.
-os.environ[files.COMPILE_CACHE_ENV] = os.path.join(REPO_ROOT, ".jax_cache")
+# P2V_TEST_CACHE=<empty folder> times the suite as a clean clone runs it.
+os.environ[files.COMPILE_CACHE_ENV] = (os.environ.get("P2V_TEST_CACHE")
+                                       or os.path.join(REPO_ROOT, ".jax_cache"))
 files.enable_compile_cache()
 
 

@@ -212,7 +212,7 @@ def test_image_fields(entries):
   assert render["n"] == SMOKE_N and render["image_size"] == 64
   assert render["images_per_s"] == pytest.approx(SMOKE_N / render["render_s"])
   train = e["local_metric_train_step_image"]
-  assert (train["batch"], train["steps_per_call"], train["unroll"]) == (
+  assert (train["batch"], train["steps_per_call"], train["stepwise"]) == (
       128, 10, True)
   assert {"steps_per_s", "achieved_gflops", "compile_s", "flops_note",
           "fraction_of_matmul"} <= set(train)

@@ -13,7 +13,7 @@ from p2v_jax.data.sources import make_dataset
 from experiments.configs import nav
 from p2v_jax import pipeline
 from p2v_jax.baselines import registry
-from p2v_jax.data.dataset import TrajectoryDataset
+from p2v_jax.data.dataset import DataError, TrajectoryDataset
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -191,24 +191,45 @@ def _write_bad_datasets(tmp_path):
                                   "half_size": [0.28, 0.28]}]}))
 
 
+BAD_INPUTS = [("data_path", "{d}/missing.npz", "missing.npz"),
+              ("data_path", "{d}/truncated.npz", "truncated.npz"),
+              ("data_path", "{d}/nan.npz", "NaN"),
+              ("data_path", "{d}/nokeys.npz", "missing key"),
+              ("data_path", "{d}/dtype.npz", "float64"),
+              ("layout", "no_such_layout", "no_such_layout"),
+              ("layout", "{d}/bad.json", "bad.json"),
+              ("layout", "{d}/full.json", "free space")]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("flag,needle", [
-    ("--config.data_path={d}/missing.npz", "missing.npz"),
-    ("--config.data_path={d}/truncated.npz", "truncated.npz"),
-    ("--config.data_path={d}/nan.npz", "NaN"),
-    ("--config.data_path={d}/nokeys.npz", "missing key"),
-    ("--config.data_path={d}/dtype.npz", "float64"),
-    ("--config.layout=no_such_layout", "no_such_layout"),
-    ("--config.layout={d}/bad.json", "bad.json"),
-    ("--config.layout={d}/full.json", "free space"),
-])
-def test_bad_input_one_line_error(tmp_path, flag, needle):
+def test_bad_input_one_line_error_from_the_binary(tmp_path):
+  """The binary turns the pipeline's error into one line and exit 1 (one
+  case: each binary start imports JAX for ~5 s; the cases below run the
+  same code in this process)."""
   _write_bad_datasets(tmp_path)
-  proc, workdir = _run_binary(tmp_path, flag.format(d=tmp_path))
+  proc, workdir = _run_binary(tmp_path,
+                              f"--config.data_path={tmp_path}/truncated.npz")
   assert proc.returncode != 0
   lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
   assert len(lines) == 1, proc.stderr
-  assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+  assert lines[0].startswith("error: ") and "truncated.npz" in lines[0]
+  assert not (workdir / "results.json").exists()
+  assert not (workdir / "dataset.npz").exists()
+
+
+@pytest.mark.parametrize("key,value,needle", BAD_INPUTS)
+def test_bad_input_one_line_error(tmp_path, key, value, needle):
+  """What experiments.run prints as `error: <message>`: one line naming the
+  file and the problem, raised before anything is written."""
+  _write_bad_datasets(tmp_path)
+  config = nav.get_config("c_maze_state,smoke")
+  config.quiet = True
+  config[key] = value.format(d=tmp_path)
+  workdir = tmp_path / "wd"
+  with pytest.raises((DataError, ValueError)) as err:
+    pipeline.train_and_evaluate(config, str(workdir), make_dataset)
+  message = str(err.value)
+  assert needle in message and "\n" not in message, message
   assert not (workdir / "results.json").exists()
   assert not (workdir / "dataset.npz").exists()
 

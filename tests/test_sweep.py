@@ -13,7 +13,7 @@ def tiny_sweep():
   sweep.seeds = (0, 1)
   sweep.overrides = ("data.n_rollouts=30", "local_metric.steps=200",
                      "plan2vec.steps=200", "plan2vec.checkpoint_every=200",
-                     "eval.episodes=50", "eval.vae_steps=20",
+                     "eval.episodes=50", 'eval.baselines=["random"]',
                      "figures=false")
   return sweep
 

@@ -63,10 +63,10 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
   `kl_warmup_steps` steps and stays there: with beta = 1 from step 0 the
   latent of c_maze images collapses (KL -> 0) before the decoder learns to
   use it.
-  `unroll=True` writes the steps out as a Python loop inside the one jit
-  (XLA-CPU runs convolutions inside a while loop ~30x slower), or with
-  `mesh_groups` one jitted step at a time (`training.StepwiseChunk`);
-  otherwise the steps are a `lax.scan`.
+  `unroll=True` (conv nets: XLA-CPU runs convolutions inside a while loop
+  ~30x slower) runs one jitted step at a time (`training.StepwiseChunk`),
+  which compiles one step however many a call runs; otherwise the steps
+  are a `lax.scan`.
   """
   base_key = jax.random.key(seed)
 
@@ -106,21 +106,14 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                           step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
-  if unroll and mesh_groups:
+  if unroll:
     return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, constants, obs: jax.Array,
             train_idx: jax.Array):
-    if unroll:
-      rows = []
-      for _ in range(steps_per_call):
-        state, row = one_step(state, constants, obs, train_idx)
-        rows.append(row)
-      rows = jnp.stack(rows)
-    else:
-      state, rows = jax.lax.scan(
-          lambda s, _: one_step(s, constants, obs, train_idx), state, None,
-          length=steps_per_call)
+    state, rows = jax.lax.scan(
+        lambda s, _: one_step(s, constants, obs, train_idx), state, None,
+        length=steps_per_call)
     return state, _summarize(rows)
 
   return jax.jit(chunk, donate_argnums=0)
@@ -263,9 +256,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
       these first steps; default a third of `steps`. Held-out metrics are
       always the plain ELBO terms.
     seed: parameters, the held-out split, batches and noise all follow it.
-    steps_per_call: steps per jitted chunk; default 5 (images: unrolled,
-      and each unrolled step adds ~1 s of compile) / 500 (states,
-      `lax.scan`).
+    steps_per_call: steps per chunk; default 5 (images: one jitted step
+      at a time) / 500 (states, `lax.scan`).
     likelihood: images 'bernoulli' (default) or 'gaussian'; states
       'gaussian' only.
     obs_std: std of the Gaussian likelihood (on x / 255, or on the

@@ -98,7 +98,8 @@ def _siamese(ctx: stages.Context) -> nets.SiameseMetric:
 
 
 def bench_local_metric_train_image(ctx: stages.Context) -> Entry:
-  """Times the unrolled siamese chunk, then trains on (untimed)."""
+  """Times the siamese chunk (one jitted step at a time), then trains on
+  (untimed)."""
   s, ds, c = ctx.settings, ctx.dataset, ctx.config
   metric, params = models.build_local_metric(c, ds.obs, s.seed)
   ctx.metric, ctx.metric_params = metric, params
@@ -122,7 +123,7 @@ def bench_local_metric_train_image(ctx: stages.Context) -> Entry:
   steps_per_s = steps / steady
   return dict(
       name="local_metric_train_step_image", batch=s.image_lm_batch,
-      steps_per_call=steps, unroll=True, steps_per_s=steps_per_s,
+      steps_per_call=steps, stepwise=True, steps_per_s=steps_per_s,
       encoder_flops_per_image=image_flops, flops_per_step=per_step,
       achieved_gflops=steps_per_s * per_step / 1e9,
       flops_note=(
