@@ -1,5 +1,6 @@
 """Table of back_to_back.sh's results: wall time, stage times, compile."""
 import json
+import os
 import sys
 
 out = sys.argv[1]
@@ -7,6 +8,8 @@ rows = ["| obs | commit | wall s | pipeline total s | XLA compile s | trace s | 
         "local metric s | graph s | Plan2Vec s | baselines s | eval s | "
         "success |", "|" + "---|" * 12]
 for obs in ("state", "image"):
+  if not os.path.exists(f"{out}/{obs}_new.json"):
+    continue
   for side in ("old", "new"):
     r = json.load(open(f"{out}/{obs}_{side}.json"))
     t, c = r["timings_s"], r["compile"]
