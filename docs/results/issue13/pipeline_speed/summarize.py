@@ -4,9 +4,10 @@ import os
 import sys
 
 out = sys.argv[1]
-rows = ["| obs | commit | wall s | pipeline total s | XLA compile s | trace s | "
-        "local metric s | graph s | Plan2Vec s | baselines s | eval s | "
-        "success |", "|" + "---|" * 12]
+header = ("| obs | commit | wall s | pipeline total s | XLA compile s | "
+          "trace s | local metric s | graph s | Plan2Vec s | baselines s | "
+          "eval s | success |")
+rows = [header, "|" + "---|" * 12]
 for obs in ("state", "image"):
   if not os.path.exists(f"{out}/{obs}_new.json"):
     continue
