@@ -3,11 +3,14 @@
 # figures included, no closed loop), state then image, at two checkouts
 # back to back on one machine, compile cache off (each run compiles all it
 # runs; results.json's "compile" reports that time apart).
-#   bash back_to_back.sh OLD_TREE NEW_TREE OUT_DIR
+#   bash back_to_back.sh OLD_TREE NEW_TREE OUT_DIR [OBS ...]   (default: state image)
 set -euo pipefail
 old=$1 new=$2 out=$3
+shift 3
 mkdir -p "$out"
-for obs in state image; do
+observations=("$@")
+[ ${#observations[@]} -eq 0 ] && observations=(state image)
+for obs in "${observations[@]}"; do
   for side in old new; do
     tree=${!side}
     work=$(mktemp -d)
