@@ -59,3 +59,12 @@ def compile_log():
       logger.removeHandler(recorder)
 
   return capture
+
+
+def pytest_collection_modifyitems(items):
+  """Files with end-to-end (`slow`) tests first, each file's tests in their
+  own order: with `--dist loadfile` the workers take files in this order,
+  so the long files start early and the short ones fill the end instead
+  of one worker finishing a long file alone."""
+  heavy = {item.path for item in items if item.get_closest_marker("slow")}
+  items.sort(key=lambda item: item.path not in heavy)  # a stable sort

@@ -17,7 +17,6 @@ import scipy.sparse.csgraph
 
 from experiments.configs import benchmark as benchmark_config
 from experiments.configs import nav
-from p2v_jax.data import sources as common
 from p2v_jax.data.dataset import TrajectoryDataset
 from p2v_jax.eval import planning_cost
 from p2v_jax.paper import graph_timings
@@ -44,21 +43,13 @@ def smoke_settings(n=SMOKE_N):
   return settings
 
 
-def _image_data_config(settings):
-  config = common.nav_data_config(settings.layout, SMOKE_N // 10,
-                                  settings.seed)
-  config.obs = "image"
-  return config
-
-
 @pytest.fixture(scope="module")
 def entries():  # used by slow tests only
+  # the binary's own path (experiments.benchmark calls timing_suite.run):
+  # its datasets, rendered frames and image config, without the pipeline
   settings = smoke_settings()
-  dataset = common.make_dataset(common.nav_data_config(
-      settings.layout, SMOKE_N // 10, settings.seed))
-  image_dataset = common.make_dataset(_image_data_config(settings))
-  return benchmark.run_all(settings, dataset, image_dataset=image_dataset,
-                           image_config=nav.get_config("c_maze_image"))
+  settings.pipeline = False
+  return benchmark.run(settings, nav.get_config)
 
 
 def _by_name(entries):
@@ -285,10 +276,15 @@ def test_time_chunks_threads_state():
 
 
 @pytest.mark.slow
-def test_binary_writes_json_list(tmp_path):
+def test_binary_writes_json_list(tmp_path, entries):
+  # the binary is a thin main over timing_suite.run, which the `entries`
+  # fixture runs in-process; here its flags and its output file, on
+  # entries that need no dataset
+  render = _by_name(entries)["render_image"]
+  assert render["wall_s"] >= render["render_s"]
   out = tmp_path / "bench.json"
   # The tests' settings in the child too: strict rank promotion, and the
-  # persistent compile cache that the `entries` fixture (same shapes) filled.
+  # persistent compile cache.
   env = dict(os.environ, JAX_NUMPY_RANK_PROMOTION="raise",
              JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir
              or os.path.join(REPO_ROOT, ".jax_cache"),
@@ -297,29 +293,13 @@ def test_binary_writes_json_list(tmp_path):
   subprocess.run(
       [sys.executable, "-m", "experiments.benchmark",
        "--config=experiments/configs/benchmark.py:smoke",
-       "--config.pipeline=False", f"--config.n={SMOKE_N}", f"--out={out}"],
+       "--config.only=matmul_f32,graph_build", "--config.graph_n=300",
+       f"--out={out}"],
       cwd=REPO_ROOT, check=True, capture_output=True, timeout=120, env=env)
   result = json.loads(out.read_text())
   assert isinstance(result, list)
-  names = {e["name"] for e in result}
-  assert {"matmul_f32", "local_metric_allpairs_state"} <= names
-  assert set(benchmark.IMAGE_NAMES) <= names
-  by_name = _by_name(result)
-  render = by_name["render_image"]
-  assert render["n"] == SMOKE_N and render["wall_s"] >= render["render_s"]
-  for name in benchmark.IMAGE_NAMES:
-    for key in ("images_per_s", "steps_per_s", "pairs_per_s",
-                "achieved_gflops"):
-      if key in by_name[name]:
-        value = by_name[name][key]
-        assert math.isfinite(value) and value > 0, (name, key, value)
+  assert [e["name"] for e in result] == ["matmul_f32", "graph_build"]
+  assert result[1]["n"] == 300
+  gflops = result[0]["achieved_gflops"]
+  assert math.isfinite(gflops) and gflops > 0
   assert os.listdir(tmp_path) == ["bench.json"]  # no temp file left
-  only = tmp_path / "only.json"
-  subprocess.run(
-      [sys.executable, "-m", "experiments.benchmark",
-       "--config=experiments/configs/benchmark.py:smoke",
-       "--config.only=graph_build", "--config.graph_n=300", f"--out={only}"],
-      cwd=REPO_ROOT, check=True, capture_output=True, timeout=120, env=env)
-  result = json.loads(only.read_text())
-  assert [e["name"] for e in result] == ["graph_build"]
-  assert result[0]["n"] == 300

@@ -29,7 +29,8 @@ TINY = ["--config=experiments/configs/nav.py:c_maze_state,smoke",
         "--config.eval.episodes=20", "--config.eval.baselines=('random',)",
         # the closed loop's controller trains outside the mesh, in every
         # process: its checkpoints are process-local arrays
-        "--config.eval.closed_loop_episodes=4", "--config.controller.steps=250",
+        "--config.eval.closed_loop_episodes=4",
+        "--config.eval.closed_loop_steps=60", "--config.controller.steps=250",
         "--config.figures=False", "--config.quiet=True"]
 
 

@@ -139,9 +139,11 @@ def test_image_smoke_run_learns(tmp_path):
   config = nav.get_config("c_maze_image,smoke")
   config.quiet = True
   config.figures = False
-  # shorter than the smoke config (the suite's 10-minute budget)
-  config.local_metric.steps = 500
-  config.plan2vec.steps = 1000
+  # shorter than the smoke config (the suite's 10-minute budget; measured:
+  # success 1.00, held-out 0.94, metric accuracy 0.979, random 0.09,
+  # sptm_1step 0.16; a conv step is ~0.13 s here, so steps are the cost)
+  config.local_metric.steps = 250
+  config.plan2vec.steps = 600
   config.eval.episodes = 100
   # the baselines the asserts read (the image VAE: tests/test_vae.py)
   config.eval.baselines = ("random", "sptm_1step")

@@ -30,7 +30,8 @@ def tiny_config(**overrides):
   return config
 
 
-SHORT = {"local_metric.steps": 1000, "plan2vec.steps": 1000}
+SHORT = {"local_metric.steps": 600, "plan2vec.steps": 500,
+         "controller.steps": 250}
 # a few closed-loop-v1 episodes, for the results.json key (not a score)
 CLOSED_LOOP = {"eval.closed_loop_episodes": 6, "eval.closed_loop_steps": 60}
 
@@ -38,8 +39,9 @@ CLOSED_LOOP = {"eval.closed_loop_episodes": 6, "eval.closed_loop_steps": 60}
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
   workdir = str(tmp_path_factory.mktemp("smoke"))
-  # half the smoke config's training (measured: success 0.98, random
-  # 0.075, sptm_1step 0.235, metric accuracy 0.979; 2000 / 2000: 0.995)
+  # under a third of the smoke config's training (measured: success 1.00,
+  # random 0.08, sptm_1step 0.31, metric accuracy 0.965; 1000 / 1000: 0.98;
+  # 2000 / 2000: 0.995)
   config = tiny_config(**SHORT, **CLOSED_LOOP)
   results = pipeline.train_and_evaluate(config, workdir, make_dataset)
   return workdir, results

@@ -77,10 +77,12 @@ def test_margins_with_dqn_and_without():
 
 
 # The suite's cells take nav.py's smoke configs, shortened further through
-# --config.cell_overrides (the suite's 10-minute budget). Measured at these
-# settings: plan2vec 0.983, random 0.067, sptm_1step 0.25 on open_room state
-# seed 0 (1000 / 500 steps: 1.00; 2000 / 2000 steps: 0.995).
-SHORT_CELLS = {"local_metric.steps": 400, "plan2vec.steps": 250,
+# --config.cell_overrides (the suite's 10-minute budget): 300 frames, and the
+# sample-efficiency point is the main cell itself (the same rollout count,
+# so one pipeline run serves both). Measured at these settings on open_room
+# state seed 0: plan2vec 1.000, random 0.067, sptm_1step 0.433 (1000 frames,
+# 400 / 250 steps: 0.983 / 0.067 / 0.25).
+SHORT_CELLS = {"data.n_rollouts": 30, "local_metric.steps": 400, "plan2vec.steps": 250,
                "plan2vec.checkpoint_every": 250, "eval.episodes": 60,
                "eval.vae_steps": 50}
 
@@ -91,7 +93,7 @@ def test_table1_smoke_end_to_end(tmp_path):
   cmd = [sys.executable, "-m", "experiments.table1", f"--workdir={out}",
          "--config=experiments/configs/table1_suite.py:smoke",
          "--config.layouts=open_room", "--config.obs=state",
-         "--config.dqn=False", "--config.sample_rollouts=20",
+         "--config.dqn=False", "--config.sample_rollouts=30",
          "--config.seeds=0", "--config.sample_seeds=0",
          "--config.cost_rollouts=30,60", "--config.cost_queries=3",
          "--config.cell_overrides=" + repr(tuple(
@@ -100,9 +102,14 @@ def test_table1_smoke_end_to_end(tmp_path):
                         check=False,
                         cwd=os.path.dirname(os.path.dirname(__file__)))
   assert proc.returncode == 0, proc.stderr[-3000:]
-  for run in ("open_room_state/seed0", "sample/open_room_state_n20/seed0"):
-    saved = json.loads((out / "runs" / run / "config.json").read_text())
-    assert saved["plan2vec"]["steps"] == SHORT_CELLS["plan2vec.steps"], run
+  saved = json.loads(
+      (out / "runs" / "open_room_state" / "seed0" / "config.json").read_text())
+  assert saved["plan2vec"]["steps"] == SHORT_CELLS["plan2vec.steps"]
+  assert saved["data"]["n_rollouts"] == SHORT_CELLS["data.n_rollouts"]
+  # the sample-efficiency point at the main cell's rollout count is that run
+  assert not (out / "runs" / "sample").exists()
+  (point,) = json.loads((out / "sample_efficiency.json").read_text())
+  assert (point["n_rollouts"], point["frames"]) == (30, 300)
   rows = json.loads((out / "table1.json").read_text())
   methods = {r["method"] for r in rows}
   assert {"plan2vec", "sptm_1step", "sptm_full", "vae", "random",
@@ -111,6 +118,7 @@ def test_table1_smoke_end_to_end(tmp_path):
     assert set(r) == {"domain", "obs", "method", "seeds", "mean", "std",
                       "paper"}
   by = {r["method"]: r["mean"] for r in rows}
+  assert point["success_rate"] == by["plan2vec"]
   # trained Plan2Vec far above an untrained Phi and greedy on the local
   # metric, on the same graph and test pairs (as tests/test_pipeline.py)
   assert by["plan2vec"] >= by["random"] + 0.5, by

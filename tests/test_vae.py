@@ -88,7 +88,7 @@ def test_state_vae_latent_is_monotonic_in_position():
 @pytest.mark.slow
 def test_same_seed_gives_identical_encodings():
   states, _ = line_states(500)
-  kw = dict(steps=400, steps_per_call=200)
+  kw = dict(steps=20, steps_per_call=10)
   a = vae.encode_all(vae.train_vae(states, seed=3, **kw), states)
   b = vae.encode_all(vae.train_vae(states, seed=3, **kw), states)
   c = vae.encode_all(vae.train_vae(states, seed=4, **kw), states)
