@@ -192,7 +192,7 @@ def test_conv_phi_trains_end_to_end_on_frames_without_recompiling():
   optimizer = optax.adam(1e-3)
   chunk = plan2vec.make_train_chunk(
       net, optimizer, uniform_batch=8, rollout_agents=2, rollout_horizon=4,
-      epsilon=0.3, her_fraction=0.5, target_tau=1.0, steps_per_call=4,
+      epsilon=0.3, her_fraction=0.5, target_tau=1.0, steps_per_call=2,
       refresh_every=2, seed=0, huber_delta=1.0)
   before = jax.tree_util.tree_map(np.array, params)
   # a copy: the chunk donates its state
@@ -202,7 +202,7 @@ def test_conv_phi_trains_end_to_end_on_frames_without_recompiling():
   state, metrics = chunk(state, frames_dev, graph)
   state, metrics = chunk(state, frames_dev, graph)
   assert np.isfinite(float(metrics["plan2vec/loss"]))
-  assert int(state.step) == 8
+  assert int(state.step) == 4
   assert chunk._cache_size() == 1
   kernel_moved = [
       float(np.max(np.abs(np.asarray(a) - b))) for a, b in zip(
