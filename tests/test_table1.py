@@ -82,9 +82,9 @@ def test_margins_with_dqn_and_without():
 # so one pipeline run serves both). Measured at these settings on open_room
 # state seed 0: plan2vec 1.000, random 0.067, sptm_1step 0.433 (1000 frames,
 # 400 / 250 steps: 0.983 / 0.067 / 0.25).
-SHORT_CELLS = {"data.n_rollouts": 30, "local_metric.steps": 400, "plan2vec.steps": 250,
-               "plan2vec.checkpoint_every": 250, "eval.episodes": 60,
-               "eval.vae_steps": 50}
+SHORT_CELLS = {"data.n_rollouts": 30, "local_metric.steps": 400,
+               "plan2vec.steps": 250, "plan2vec.checkpoint_every": 250,
+               "eval.episodes": 60, "eval.vae_steps": 50}
 
 
 @pytest.mark.slow
