@@ -224,7 +224,7 @@ def _summarize(losses: jax.Array) -> dict[str, jax.Array]:
 def make_train_chunk(metric: LocalMetric,
                      optimizer: optax.GradientTransformation,
                      batch_size: int, steps_per_call: int, seed: int,
-                     unroll: bool = False, mesh=None, mesh_groups: int = 0):
+                     stepwise: bool = False, mesh=None, mesh_groups: int = 0):
   """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
 
   With a `mesh` (p2v_jax/mesh.py; state and data replicated on it) each
@@ -236,7 +236,7 @@ def make_train_chunk(metric: LocalMetric,
 
   Each step draws its batch from `fold_in(key(seed), step)`, so results do
   not depend on how steps are grouped into calls or on restarts.
-  `unroll=True` (conv metrics) runs one jitted step at a time instead of a
+  `stepwise=True` (conv metrics) runs one jitted step at a time instead of a
   scan (`training.StepwiseChunk`): XLA's CPU backend runs convolutions
   inside a while loop about 30x slower than outside one (measured: 550 vs
   17 ms per siamese conv step), and one step compiles in a fraction of an
@@ -276,7 +276,7 @@ def make_train_chunk(metric: LocalMetric,
                           step=state.step + 1)
     return state, loss
 
-  if unroll:
+  if stepwise:
     return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, data: PairData):

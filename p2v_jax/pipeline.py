@@ -152,7 +152,7 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
                                   c.steps_per_call, config.seed,
-                                  unroll=train_ds.is_image, mesh=mesh,
+                                  stepwise=train_ds.is_image, mesh=mesh,
                                   mesh_groups=config.get("mesh_groups", 0))
   data = mesh_lib.replicate(
       lm_lib.PairData.from_tables(train_ds.obs, tables), mesh)

@@ -98,7 +98,7 @@ def metric_params(devices):
   mesh = mesh_lib.data_mesh(devices)
   metric, params = models.build_local_metric(config, ds.obs, 0)
   optimizer = optax.adam(c.learning_rate)
-  chunk = lm_lib.make_train_chunk(metric, optimizer, 16, 3, 0, unroll=True,
+  chunk = lm_lib.make_train_chunk(metric, optimizer, 16, 3, 0, stepwise=True,
                                   mesh=mesh, mesh_groups=2)
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   data = mesh_lib.replicate(lm_lib.PairData.from_tables(ds.obs, tables),

@@ -45,7 +45,7 @@ def _summarize(rows: jax.Array) -> dict[str, jax.Array]:
 
 def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                      *, batch_size: int, steps_per_call: int, beta: float,
-                     kl_warmup_steps: int, unroll: bool, seed: int,
+                     kl_warmup_steps: int, stepwise: bool, seed: int,
                      mesh=None, mesh_groups: int = 0, latent: int = 0):
   """Returns jitted `chunk(state, constants, obs, train_idx)
   -> (state, metrics)`, state (a training.TrainState) donated.
@@ -63,7 +63,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
   `kl_warmup_steps` steps and stays there: with beta = 1 from step 0 the
   latent of c_maze images collapses (KL -> 0) before the decoder learns to
   use it.
-  `unroll=True` (conv nets: XLA-CPU runs convolutions inside a while loop
+  `stepwise=True` (conv nets: XLA-CPU runs convolutions inside a while loop
   ~30x slower) runs one jitted step at a time (`training.StepwiseChunk`),
   which compiles one step however many a call runs; otherwise the steps
   are a `lax.scan`.
@@ -106,7 +106,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
                           step=state.step + 1)
     return state, jnp.stack([loss, *aux])
 
-  if unroll:
+  if stepwise:
     return training.StepwiseChunk(one_step, steps_per_call, _summarize)
 
   def chunk(state: training.TrainState, constants, obs: jax.Array,
@@ -314,7 +314,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   state = training.init_state(params, optimizer)
   chunk = make_train_chunk(net, optimizer, batch_size=batch_size,
                            steps_per_call=steps_per_call, beta=beta,
-                           kl_warmup_steps=kl_warmup_steps, unroll=image,
+                           kl_warmup_steps=kl_warmup_steps, stepwise=image,
                            seed=seed, mesh=mesh, mesh_groups=mesh_groups,
                            latent=latent)
   if mesh is not None and batch_size % mesh.devices.size:

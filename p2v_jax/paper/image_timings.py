@@ -111,7 +111,7 @@ def bench_local_metric_train_image(ctx: stages.Context) -> Entry:
   state = lm.init_state(params, optimizer)
   steps = s.image_lm_steps_per_call
   chunk = lm.make_train_chunk(metric, optimizer, s.image_lm_batch, steps,
-                              s.seed, unroll=True)
+                              s.seed, stepwise=True)
   first, steady, compile_s, state = stages.time_chunks(
       chunk, state, (data,), s.repeats)
   done = (1 + max(s.repeats, 1)) * steps

@@ -3,6 +3,11 @@ forced devices: loss equality and the largest parameter difference after
 each of three calls.
 
   python image_adam_check.py DATASET.npz sgd|adam STEPS_PER_CALL
+
+Run at `08c11fc`'s tree: it calls make_train_chunk(..., unroll=True), the
+argument that chose the unrolled chunk then. Since 99e3385 the conv
+learners always train stepwise, and the argument is `stepwise`
+(run it from a worktree of that commit to repeat the measurement).
 """
 import os
 import sys

@@ -6,6 +6,11 @@ first call (compile + run) and mean of the next three calls, in seconds.
 
 DATASET.npz: a c_maze image dataset (10 000 frames). The stepwise chunk is
 built with mesh_groups=1 and no mesh, the one way make_train_chunk gives it.
+
+Run at `df0bd5f`'s tree: it calls make_train_chunk(..., unroll=True), the
+argument that chose the unrolled chunk then. Since 99e3385 the conv
+learners always train stepwise, and the argument is `stepwise`
+(run it from a worktree of that commit to repeat the measurement).
 """
 import sys
 import time
