@@ -66,7 +66,7 @@ def train_metric(mesh, ds, config, steps):
                                   config.seed, mesh=mesh,
                                   mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
-  data = mesh_lib.replicate(lm_lib.PairData.from_tables(ds.obs, tables), mesh)
+  data = lm_lib.PairData.from_tables(ds.obs, tables, mesh)
   losses = []
   for _ in range(steps // PER_CALL):
     state, metrics = chunk(state, data)

@@ -145,13 +145,22 @@ class PairData:
   identical_tol: float = struct.field(pytree_node=False)
 
   @classmethod
-  def from_tables(cls, obs: np.ndarray,
-                  tables: pairs_lib.PairTables) -> PairData:
-    return cls(obs=jnp.asarray(obs), nodes=jnp.asarray(tables.nodes),
-               pos_first=jnp.asarray(tables.pos_first),
-               pos_second=jnp.asarray(tables.pos_second),
-               pos_label=jnp.asarray(tables.pos_label),
-               traj_id=jnp.asarray(tables.traj_id), t=jnp.asarray(tables.t),
+  def from_tables(cls, obs: np.ndarray, tables: pairs_lib.PairTables,
+                  mesh=None) -> PairData:
+    """With a `mesh` (p2v_jax/mesh.py) the observations, by far the largest
+    leaf, are split over its devices by rows (`mesh_lib.split_rows`: each
+    device holds N / D frames and each process places only its own) and
+    the pair tables are replicated; the batches gathered from them are the
+    same values either way."""
+    table_leaves = dict(nodes=tables.nodes, pos_first=tables.pos_first,
+                        pos_second=tables.pos_second,
+                        pos_label=tables.pos_label, traj_id=tables.traj_id,
+                        t=tables.t)
+    if mesh is None:
+      table_leaves = {k: jnp.asarray(v) for k, v in table_leaves.items()}
+    else:
+      table_leaves = mesh_lib.replicate(table_leaves, mesh)
+    return cls(obs=mesh_lib.split_rows(obs, mesh), **table_leaves,
                max_k=tables.max_k, identical_tol=tables.identical_tol)
 
 
@@ -227,7 +236,8 @@ def make_train_chunk(metric: LocalMetric,
                      stepwise: bool = False, mesh=None, mesh_groups: int = 0):
   """Returns jitted `chunk(state, data) -> (state, metrics)` (state donated).
 
-  With a `mesh` (p2v_jax/mesh.py; state and data replicated on it) each
+  With a `mesh` (p2v_jax/mesh.py; state replicated on it, data from
+  `PairData.from_tables(..., mesh)`: frames split by rows) each
   step's batch of pairs is split over its devices and the compiler
   averages the gradients; `batch_size` must divide by the device count.
   With `mesh_groups` > 0 the gradient is the mean over that many fixed

@@ -66,6 +66,31 @@ def replicate(tree: Any, mesh: Mesh | None) -> Any:
   return jax.device_put(tree, replicated(mesh))
 
 
+def split_rows(x: np.ndarray, mesh: Mesh | None) -> Any:
+  """x [N, ...] as one array whose rows are split over the mesh's devices:
+  each holds ceil(N / D) consecutive rows (the last device's tail padded
+  with copies of row 0, rows >= N, which nothing should index). Each
+  process reads only the rows of its own devices from `x`. Indexing it
+  inside jit (`x[idx]`) is left to the compiler, which gathers on each
+  device the rows it holds and sums the masked parts in one all-reduce, so
+  no device ever holds all N rows. None, or one device: `x` on the default
+  device, unpadded."""
+  if mesh is None or mesh.devices.size == 1:
+    return jnp.asarray(x)
+  n, parts = x.shape[0], mesh.devices.size
+  padded = -(-n // parts) * parts
+
+  def local_rows(index):
+    lo, hi, _ = index[0].indices(padded)
+    part = np.asarray(x[lo:min(hi, n)])
+    if hi > n:
+      part = np.concatenate([part, np.repeat(x[:1], hi - max(lo, n), 0)])
+    return part
+
+  return jax.make_array_from_callback((padded, *x.shape[1:]), rows(mesh),
+                                      local_rows)
+
+
 def shard_rows(x: Any, mesh: Mesh | None) -> Any:
   """Inside jit: constrain every leaf's leading axis to be split over the
   mesh (its length must divide by the device count). None: unchanged."""

@@ -154,8 +154,7 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
                                   c.steps_per_call, config.seed,
                                   stepwise=train_ds.is_image, mesh=mesh,
                                   mesh_groups=config.get("mesh_groups", 0))
-  data = mesh_lib.replicate(
-      lm_lib.PairData.from_tables(train_ds.obs, tables), mesh)
+  data = lm_lib.PairData.from_tables(train_ds.obs, tables, mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "local_metric"))
   state = run_resumable(
       stage="local_metric", state=state,

@@ -101,8 +101,7 @@ def metric_params(devices):
   chunk = lm_lib.make_train_chunk(metric, optimizer, 16, 3, 0, stepwise=True,
                                   mesh=mesh, mesh_groups=2)
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
-  data = mesh_lib.replicate(lm_lib.PairData.from_tables(ds.obs, tables),
-                            mesh)
+  data = lm_lib.PairData.from_tables(ds.obs, tables, mesh)
   for _ in range(2):
     state, _ = chunk(state, data)
   return jax.device_get(state.params)
@@ -117,8 +116,18 @@ def largest(a, b):
   return max(float(np.max(np.abs(x - y))) for x, y in zip(
       jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
 
+mesh = mesh_lib.data_mesh(2)
+frames = lm_lib.PairData.from_tables(ds.obs, tables, mesh).obs
+odd = np.arange(21, dtype=np.float32).reshape(7, 3)
+split = mesh_lib.split_rows(odd, mesh)
+shards = sorted(split.addressable_shards, key=lambda s: s.index[0].start)
 print(json.dumps({"local_metric": largest(metric_params(1), metric_params(2)),
-                  "vae": largest(vae_params(1), vae_params(2))}))
+                  "vae": largest(vae_params(1), vae_params(2)),
+                  "frame_rows_per_device": sorted(
+                      s.data.shape[0] for s in frames.addressable_shards),
+                  "odd_shards": [np.asarray(s.data).tolist() for s in shards],
+                  "gathered": np.asarray(jax.jit(lambda a, i: a[i])(
+                      split, np.array([6, 0, 3, 4]))).tolist()}))
 """
 
 
@@ -126,15 +135,24 @@ print(json.dumps({"local_metric": largest(metric_params(1), metric_params(2)),
 def test_grouped_conv_trainings_are_bit_identical_on_two_devices_and_one():
   """The conv learners (image local metric, image VAE) under mesh_groups
   run one jitted step at a time: an unrolled run of Adam steps compiles
-  to other bits on one device and on two."""
+  to other bits on one device and on two. The metric's frames are split
+  over the devices by rows (`mesh_lib.split_rows`), padded to equal parts,
+  and a gather from them inside jit is the numpy gather."""
   env = dict(os.environ,
              XLA_FLAGS="--xla_force_host_platform_device_count=2")
   proc = subprocess.run([sys.executable, "-c", _IMAGE_CHECK], cwd=REPO,
                         env=env, capture_output=True, text=True, timeout=600,
                         check=False)
   assert proc.returncode == 0, proc.stderr[-2000:]
-  diff = json.loads(proc.stdout.strip().splitlines()[-1])
-  assert diff == {"local_metric": 0.0, "vae": 0.0}
+  report = json.loads(proc.stdout.strip().splitlines()[-1])
+  assert report["local_metric"] == 0.0
+  assert report["vae"] == 0.0
+  # the local metric's frames are split by rows, never whole on a device
+  assert report["frame_rows_per_device"] == [60, 60]
+  odd = np.arange(21, dtype=np.float32).reshape(7, 3)
+  assert report["odd_shards"] == [odd[:4].tolist(),
+                                  np.concatenate([odd[4:], odd[:1]]).tolist()]
+  assert report["gathered"] == odd[[6, 0, 3, 4]].tolist()
 
 
 _MEAN_TARGET_CHECK = r"""

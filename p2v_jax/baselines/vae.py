@@ -269,7 +269,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
     quiet: no progress lines on stderr.
     mesh: a data mesh (p2v_jax/mesh.py): batches split over its devices,
       parameters and optimiser state replicated (batch_size must divide by
-      its size); None: one device.
+      its size), the frames split by rows (`mesh_lib.split_rows`); None:
+      one device.
     mesh_groups: > 0: the gradient in that many fixed slices of each
       batch, the same bits on every mesh whose size divides it
       (`make_train_chunk`).
@@ -320,8 +321,9 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   if mesh is not None and batch_size % mesh.devices.size:
     raise ValueError(f"train_vae: batch_size {batch_size} does not divide "
                      f"over {mesh.devices.size} devices")
-  state, constants, obs_dev, idx_dev = mesh_lib.replicate(
-      (state, constants, jnp.asarray(obs), jnp.asarray(train_idx)), mesh)
+  state, constants, idx_dev = mesh_lib.replicate(
+      (state, constants, jnp.asarray(train_idx)), mesh)
+  obs_dev = mesh_lib.split_rows(obs, mesh)  # N / D frames per device
   start = time.perf_counter()
   # compiled ahead, so that steps_per_s counts steps only
   compiled = (chunk.compile(state, constants, obs_dev, idx_dev)
