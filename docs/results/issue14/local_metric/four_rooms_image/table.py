@@ -1,7 +1,8 @@
 """The local-metric losses on four rooms from images (10 000 frames,
 today's Φ: l2 + value iteration): beyond folders under ROOT (default: the
 runs copied next to this file) named LOSS (seed 0) or LOSS_sS (seed S),
-each holding four_rooms_image/seedS/l2-value_iteration/results.json.
+each holding COLUMN/seedS/l2-value_iteration/results.json (COLUMN
+four_rooms_image here; ../table_image/table.py calls `main` with its own).
 Prints the per-run rows, then the mean over each loss's seeds.
 
   python table.py [ROOT] > table.md
@@ -19,12 +20,11 @@ LABELS = {"smooth_l1": "regression (smooth L1, today)", "nce": "NCE",
 PLANNERS = ("greedy", "lookahead", "subgoal", "astar")
 
 
-def runs(root):
+def runs(root, column="four_rooms_image"):
   """{loss: [(seed, results)]}, in LABELS order."""
   found = {name: [] for name in LABELS}
   for path in sorted(glob.glob(os.path.join(
-      root, "*", "four_rooms_image", "seed*", "l2-value_iteration",
-      "results.json"))):
+      root, "*", column, "seed*", "l2-value_iteration", "results.json"))):
     folder = path[len(root):].strip(os.sep).split(os.sep)[0]
     name = folder.rsplit("_s", 1)[0] if folder[-3:-1] == "_s" else folder
     seed = int(path.split(os.sep)[-3][len("seed"):])
@@ -33,9 +33,9 @@ def runs(root):
   return {k: sorted(v, key=lambda x: x[0]) for k, v in found.items() if v}
 
 
-def main():
-  root = sys.argv[1] if len(sys.argv) > 1 else os.path.join(HERE, "runs")
-  table = runs(root)
+def main(argv, here=HERE, column="four_rooms_image"):
+  root = argv[1] if len(argv) > 1 else os.path.join(here, "runs")
+  table = runs(root, column)
   print("| local metric | seed | graph (radius, K) | held-out accuracy "
         "(same / near / far) | graph edges | strong components | planner | "
         "success | feasible-only success | feasible hops | held-out goals "
@@ -73,4 +73,4 @@ def main():
 
 
 if __name__ == "__main__":
-  main()
+  main(sys.argv)
