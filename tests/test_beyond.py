@@ -118,3 +118,15 @@ def test_default_switch_needs_a_win_on_every_column():
   rest = [r for r in rows if r["objective"] != "expectile"]
   assert beyond.default_switch(rest)["winner"] is None
   assert "Default switch: none" in beyond.markdown(rest)
+
+
+def test_every_column_builds_its_config():
+  for column in beyond.COLUMNS:
+    config = beyond.column_config(beyond_main.get_config, column, 1,
+                                  ("plan2vec.steps=7",))
+    assert (config.seed, config.plan2vec.steps) == (1, 7), column
+    assert config.quiet and not config.figures
+  table = beyond.column_config(beyond_main.get_config, "table_image", 0, ())
+  assert (table.layout, table.obs, table.data.n_rollouts) == (
+      "table", "image", 1000)
+  assert table.eval.baselines == () and table.eval.closed_loop_episodes == 0
