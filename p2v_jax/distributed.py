@@ -132,3 +132,14 @@ def to_host(tree: Any) -> Any:
     return np.asarray(jax.device_get(leaf))
 
   return jax.tree_util.tree_map(fetch, tree)
+
+
+def gather_from_processes(x: np.ndarray) -> np.ndarray:
+  """`x` (the same shape in every process) from every process: [P, ...],
+  by process index, on every process. Collective. One process: x[None]."""
+  jax = _initialized_jax()
+  if jax is None or jax.process_count() == 1:
+    return np.asarray(x)[None]
+  # pylint: disable-next=import-outside-toplevel
+  from jax.experimental import multihost_utils
+  return np.asarray(multihost_utils.process_allgather(np.asarray(x)))

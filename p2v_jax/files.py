@@ -16,8 +16,10 @@ import contextlib
 import json
 import os
 import shutil
+import struct
 import subprocess
 import tempfile
+import zipfile
 from typing import Any, IO
 
 import numpy as np
@@ -87,6 +89,58 @@ def save_npy(path: str | os.PathLike, array: np.ndarray) -> None:
 def savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
   with atomic_write(path, "wb") as f:
     np.savez(f, **arrays)
+
+
+def npz_memmap(path: str | os.PathLike, name: str) -> np.memmap | None:
+  """A read-only memory map of the array `name` in the .npz at `path`, or
+  None where it cannot be mapped (absent, compressed, or of object dtype).
+
+  `np.savez` stores each array uncompressed, as a .npy file inside the zip
+  archive, so its bytes lie at one offset of the archive: mapping them lets
+  a reader touch only the rows it indexes (each process of a multi-process
+  run reads its own rows of the frames, not the whole file)."""
+  path = os.fspath(path)
+  with zipfile.ZipFile(path) as archive:
+    try:
+      info = archive.getinfo(name + ".npy")
+    except KeyError:
+      return None
+  if info.compress_type != zipfile.ZIP_STORED:
+    return None
+  with open(path, "rb") as f:
+    f.seek(info.header_offset)
+    local = f.read(30)  # the member's local header; its name and extra follow
+    if len(local) < 30 or local[:4] != b"PK\x03\x04":
+      raise ValueError(f"{path}: member {name}.npy has no local zip header")
+    name_len, extra_len = struct.unpack("<HH", local[26:30])
+    f.seek(info.header_offset + 30 + name_len + extra_len)
+    version = np.lib.format.read_magic(f)
+    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                   else np.lib.format.read_array_header_2_0)
+    shape, fortran, dtype = read_header(f)
+    offset = f.tell()
+  if dtype.hasobject:
+    return None
+  return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape,
+                   order="F" if fortran else "C")
+
+
+def mapped_bytes(path: str | os.PathLike) -> int:
+  """Bytes of `path`'s memory maps resident in this process (the pages it
+  has touched), from /proc/self/smaps; 0 where that is not available."""
+  target = os.path.realpath(path)
+  total, inside = 0, False
+  try:
+    with open("/proc/self/smaps", encoding="utf-8") as f:
+      for line in f:
+        head = line.split()
+        if head and "-" in head[0] and len(head) >= 5:
+          inside = len(head) >= 6 and head[5] == target
+        elif inside and head and head[0] == "Rss:":
+          total += int(head[1]) * 1024
+  except OSError:
+    return 0
+  return total
 
 
 def reuse_or_run(path: str | os.PathLike, run: Callable[[], Any],

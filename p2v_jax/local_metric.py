@@ -327,6 +327,31 @@ def score_pairs(metric: LocalMetric, params, obs: np.ndarray,
   return np.concatenate(out) if out else np.zeros((0,), np.float32)
 
 
+def score_encoded_pairs(metric: LocalMetric, params, features: Any,
+                        first: np.ndarray, second: np.ndarray,
+                        batch_size: int = 4096) -> np.ndarray:
+  """`score_pairs` from features every node already has (`encode_all`'s
+  (query, key) leaves [N, ...]): the query half of `first`, the key half
+  of `second`, combined in padded batches; float32 [M]. What a process that
+  holds only its own rows of frames scores held-out pairs with."""
+  query, key = features
+  out = []
+  for lo in range(0, len(first), batch_size):
+    i, j = first[lo:lo + batch_size], second[lo:lo + batch_size]
+    pad = batch_size - len(i)
+    i, j = np.pad(i, (0, pad)), np.pad(j, (0, pad))
+    pick = lambda tree, rows: jax.tree_util.tree_map(lambda f: f[rows], tree)
+    scores = _combine_batch(metric, params, pick(query, i), pick(key, j))
+    out.append(np.asarray(scores)[:batch_size - pad])
+  return np.concatenate(out) if out else np.zeros((0,), np.float32)
+
+
+@functools.partial(jax.jit, static_argnames=("metric",))
+def _combine_batch(metric: LocalMetric, params, query: Any,
+                   key: Any) -> jax.Array:
+  return metric.combine(params, query, key)
+
+
 def accuracy_by_class(scores: np.ndarray, label: np.ndarray, code: np.ndarray,
                       max_k: int) -> dict[str, float]:
   """Classifies scores to the nearest label level and reports accuracy.

@@ -91,6 +91,56 @@ def split_rows(x: np.ndarray, mesh: Mesh | None) -> Any:
                                       local_rows)
 
 
+def process_row_ranges(n: int, mesh: Mesh) -> list[tuple[int, int]]:
+  """[lo, hi) of the rows of [0, n) that each process's devices hold under
+  `split_rows`, by process index (a process's devices are consecutive in
+  the mesh, as `data_mesh` orders them)."""
+  per = -(-n // mesh.devices.size)
+  ranges: dict[int, tuple[int, int]] = {}
+  for i, device in enumerate(mesh.devices.flat):
+    lo, hi = min(i * per, n), min((i + 1) * per, n)
+    p = int(device.process_index)
+    if p in ranges and ranges[p][1] != lo:
+      raise ValueError(f"process_row_ranges: process {p}'s devices are not "
+                       "consecutive in the mesh")
+    ranges[p] = (ranges[p][0], hi) if p in ranges else (lo, hi)
+  return [ranges.get(p, (n, n)) for p in range(jax.process_count())]
+
+
+def gather_process_rows(local: np.ndarray, n: int,
+                        mesh: Mesh | None = None) -> np.ndarray:
+  """This process's rows of an [n, ...] result (`local`, its
+  `process_row_ranges` entry) gathered with every other process's into the
+  whole [n, ...], on every process. Collective: every process calls it.
+  One process: `local`, which is then all n rows."""
+  if jax.process_count() == 1:
+    return np.asarray(local)
+  ranges = process_row_ranges(n, mesh or data_mesh())
+  lo, hi = ranges[jax.process_index()]
+  if len(local) != hi - lo:
+    raise ValueError(f"gather_process_rows: {len(local)} local rows, this "
+                     f"process holds [{lo}, {hi})")
+  block = max(b - a for a, b in ranges)
+  padded = np.zeros((block, *local.shape[1:]), local.dtype)
+  padded[:len(local)] = local
+  # pylint: disable-next=import-outside-toplevel
+  from jax.experimental import multihost_utils
+  gathered = np.asarray(multihost_utils.process_allgather(padded))
+  return np.concatenate([gathered[p, :b - a]
+                         for p, (a, b) in enumerate(ranges)])
+
+
+def by_process_rows(fn, n: int, mesh: Mesh | None = None) -> np.ndarray:
+  """`fn(lo, hi)` -> [hi - lo, ...] run on this process's rows of [0, n)
+  only (`process_row_ranges`), gathered into the whole [n, ...] on every
+  process (`gather_process_rows`). One process: `fn(0, n)`."""
+  if jax.process_count() == 1:
+    return np.asarray(fn(0, n))
+  mesh = mesh or data_mesh()
+  lo, hi = process_row_ranges(n, mesh)[jax.process_index()]
+  return gather_process_rows(np.asarray(fn(lo, hi)), n, mesh)
+
+
 def shard_rows(x: Any, mesh: Mesh | None) -> Any:
   """Inside jit: constrain every leaf's leading axis to be split over the
   mesh (its length must divide by the device count). None: unchanged."""

@@ -25,8 +25,29 @@ from p2v_jax.local_metric import LocalMetric, score_pairs
 
 
 def encode_all(metric: LocalMetric, params, obs: np.ndarray,
-               chunk_size: int = 4096) -> Any:
-  """Features of every node, in fixed-size padded chunks; leaves [N, ...]."""
+               chunk_size: int = 4096, mesh=None) -> Any:
+  """Features of every node, in fixed-size padded chunks; leaves [N, ...].
+
+  In a multi-process run this is collective (every process calls it):
+  each process reads and encodes only the rows its devices hold
+  (`mesh_lib.process_row_ranges` over `mesh`, default every device), and
+  the features are gathered, so every process gets them all while reading
+  a 1 / P share of `obs` (a memory-mapped file reads no more).
+  """
+  if jax.process_count() > 1:
+    mesh = mesh or mesh_lib.data_mesh()
+    lo, hi = mesh_lib.process_row_ranges(len(obs), mesh)[jax.process_index()]
+    start = min(lo, len(obs) - 1)  # a process with no rows: one, dropped
+    local = _encode_chunks(metric, params, obs[start:max(hi, start + 1)],
+                           chunk_size)
+    return jax.tree_util.tree_map(
+        lambda leaf: jnp.asarray(mesh_lib.gather_process_rows(
+            np.asarray(leaf)[:hi - lo], len(obs), mesh)), local)
+  return _encode_chunks(metric, params, obs, chunk_size)
+
+
+def _encode_chunks(metric: LocalMetric, params, obs: np.ndarray,
+                   chunk_size: int) -> Any:
   n = len(obs)
   chunk_size = min(chunk_size, n)  # small sets: no padding to a full chunk
   parts = []

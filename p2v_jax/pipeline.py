@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import dataclasses
+import functools
 import json
 import os
 import sys
@@ -100,17 +101,25 @@ def write_config(config: ml_collections.ConfigDict, workdir: str,
 
 def load_dataset(config, workdir: str,
                  make_dataset: DatasetFactory | None) -> TrajectoryDataset:
+  """The run's dataset. In a multi-process run image frames stay in the
+  file, memory-mapped (`TrajectoryDataset.load(map_frames=True)`): each
+  process reads the rows its devices train on and encode
+  (`neighbors.encode_all`, `mesh.by_process_rows`), not the whole file."""
+  map_frames = distributed.process_count() > 1
   if config.data_path:
-    return TrajectoryDataset.load(config.data_path)
+    return TrajectoryDataset.load(config.data_path, map_frames=map_frames)
   path = os.path.join(workdir, "dataset.npz")
   if os.path.exists(path):
-    return TrajectoryDataset.load(path)
+    return TrajectoryDataset.load(path, map_frames=map_frames)
   if make_dataset is None:
     raise DataError(f"{path}: no dataset; set config.data_path or pass "
                     "make_dataset")
   ds = make_dataset(config)
   ds.save(path)
-  return ds
+  if not map_frames:
+    return ds
+  distributed.barrier("dataset_saved")  # process 0 wrote it
+  return TrajectoryDataset.load(path, map_frames=True)
 
 
 def load_heldout(config, workdir: str,
@@ -145,7 +154,12 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   c = config.local_metric
   train_ids, held_ids = pairs_lib.split_trajectories(
       train_ds, c.holdout_fraction, config.seed)
-  tables = pairs_lib.build_pair_tables(train_ds, train_ids, c.max_k)
+  # several processes: each compares and scores only its own rows' frames
+  by_process = distributed.process_count() > 1
+  map_rows = (functools.partial(mesh_lib.by_process_rows, mesh=mesh)
+              if by_process else None)
+  tables = pairs_lib.build_pair_tables(train_ds, train_ids, c.max_k,
+                                       map_rows=map_rows)
   metric, params = models.build_local_metric(config, train_ds.obs,
                                              config.seed)
   optimizer = optax.adam(c.learning_rate)
@@ -164,11 +178,18 @@ def train_local_metric(config, train_ds: TrajectoryDataset, workdir: str,
   ckpt.close()
   params = _off_mesh(state.params, mesh)
   held_tables = pairs_lib.build_pair_tables(
-      train_ds, held_ids, c.max_k, identical_tol=tables.identical_tol)
+      train_ds, held_ids, c.max_k, identical_tol=tables.identical_tol,
+      map_rows=map_rows)
   ev = pairs_lib.evaluation_pairs(train_ds, held_tables,
                                   c.eval_pairs_per_class, config.seed + 1)
-  scores = lm_lib.score_pairs(metric, params, train_ds.obs,
-                              ev["first"], ev["second"])
+  if by_process:
+    scores = lm_lib.score_encoded_pairs(
+        metric, params, nbr_lib.encode_all(metric, params, train_ds.obs,
+                                           mesh=mesh),
+        ev["first"], ev["second"])
+  else:
+    scores = lm_lib.score_pairs(metric, params, train_ds.obs,
+                                ev["first"], ev["second"])
   accuracy = lm_lib.accuracy_by_class(scores, ev["label"], ev["code"],
                                       c.max_k)
   accuracy["identical_fraction_of_steps"] = float(
@@ -321,6 +342,8 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
   write_config(config, workdir, check_only=True, ignore=closed_loop.TEST_TIME)
   writer = MetricWriter(os.path.join(workdir, "metrics.jsonl"))
   timings = {}
+  resident = {}  # stage -> bytes of memory-mapped frames this process read
+  frames_file = []
 
   def timed(name, fn):
     distributed.barrier(name)  # every process sees the same files
@@ -328,9 +351,14 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
     out = fn()
     timings[name] = round(time.perf_counter() - start, 3)
     log(f"[{name}] done in {timings[name]:.1f}s")
+    if frames_file:
+      resident[name] = files.mapped_bytes(frames_file[0])
     return out
 
   ds = timed("data", lambda: load_dataset(config, workdir, make_dataset))
+  if isinstance(ds.obs, np.memmap):
+    frames_file.append(ds.obs.filename)
+    resident["data"] = files.mapped_bytes(ds.obs.filename)
   write_config(config, workdir,  # after the data loaded: bad input leaves none
                ignore=closed_loop.TEST_TIME)
   train_ds = without_ground_truth(ds)
@@ -390,6 +418,12 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
     log(f"[closed_loop] {results['closed_loop']}")
   results.update(files.provenance(config))  # commit, dirty, config, versions
   results.update(mesh_lib.describe(mesh))  # devices, processes
+  if frames_file:  # memory-mapped frames: how much of them each process read
+    stages = list(resident)
+    results["frames_read"] = {
+        "frames_bytes": int(ds.obs.nbytes), "after_stage": stages,
+        "bytes_by_process": distributed.gather_from_processes(
+            np.asarray([resident[k] for k in stages], np.int64)).tolist()}
   results["mesh_groups"] = config.get("mesh_groups", 0)
   results.update(graph=graph_stats, local_metric=accuracy,
                  compile=compile_stats.summary(),

@@ -6,6 +6,7 @@ import os
 import numpy as np
 import pytest
 
+from p2v_jax import files
 from p2v_jax.data import dataset as dataset_lib
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 
@@ -265,3 +266,56 @@ def test_save_creates_missing_folder(tmp_path):
   two_trajectories().save(path)
   np.testing.assert_array_equal(TrajectoryDataset.load(path).t,
                                 [0, 1, 2, 0, 1])
+
+
+def image_dataset(n_traj=4, length=5, seed=0):
+  rng = np.random.default_rng(seed)
+  n = n_traj * length
+  return TrajectoryDataset(
+      obs=rng.integers(0, 256, (n, 16, 16), dtype=np.uint8),
+      traj_id=np.repeat(np.arange(n_traj, dtype=np.int32), length),
+      t=np.tile(np.arange(length, dtype=np.int32), n_traj), meta={})
+
+
+def test_mapped_frames_equal_the_read_ones_and_are_read_only(tmp_path):
+  ds = image_dataset()
+  path = str(tmp_path / "d.npz")
+  ds.save(path)
+  mapped = TrajectoryDataset.load(path, map_frames=True)
+  assert isinstance(mapped.obs, np.memmap)
+  np.testing.assert_array_equal(mapped.obs, ds.obs)
+  np.testing.assert_array_equal(mapped.traj_id, ds.traj_id)
+  with pytest.raises(ValueError, match="read-only"):
+    mapped.obs[0, 0, 0] = 1
+  # the default reads the frames into memory
+  assert not isinstance(TrajectoryDataset.load(path).obs, np.memmap)
+
+
+def test_only_uncompressed_image_frames_are_mapped(tmp_path):
+  states = two_trajectories()
+  states.save(tmp_path / "s.npz")
+  loaded = TrajectoryDataset.load(tmp_path / "s.npz", map_frames=True)
+  assert not isinstance(loaded.obs, np.memmap)  # states are read whole
+  ds = image_dataset()
+  path = str(tmp_path / "c.npz")
+  with open(path, "wb") as f:
+    np.savez_compressed(f, obs=ds.obs, traj_id=ds.traj_id, t=ds.t)
+  assert files.npz_memmap(path, "obs") is None  # compressed: cannot map
+  assert files.npz_memmap(path, "absent") is None
+  loaded = TrajectoryDataset.load(path, map_frames=True)
+  assert not isinstance(loaded.obs, np.memmap)
+  np.testing.assert_array_equal(loaded.obs, ds.obs)
+
+
+def test_mapped_bytes_count_the_rows_touched(tmp_path):
+  rng = np.random.default_rng(1)
+  frames = rng.integers(0, 256, (64, 64, 64), dtype=np.uint8)  # 4 KiB rows
+  path = str(tmp_path / "big.npz")
+  files.savez(path, obs=frames)
+  mapped = files.npz_memmap(path, "obs")
+  assert files.mapped_bytes(path) == 0
+  total = int(np.asarray(mapped[:8], np.int64).sum())  # reads 8 rows
+  assert total == int(frames[:8].astype(np.int64).sum())
+  touched = files.mapped_bytes(path)
+  assert 8 * 4096 <= touched < frames.nbytes  # not the whole file
+  del mapped

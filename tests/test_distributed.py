@@ -3,6 +3,7 @@ damaged checkpoints (p2v_jax/checkpoint.py)."""
 
 import filecmp
 import os
+import socket
 import subprocess
 import sys
 
@@ -149,3 +150,83 @@ def test_two_processes_match_one_process_on_two_devices(tmp_path):
   assert drop(kill_resume.metrics(one)) == drop(kill_resume.metrics(two))
   assert filecmp.cmp(os.path.join(one, "embedding.npy"),
                      os.path.join(two, "embedding.npy"), shallow=False)
+
+
+# Two processes read one memory-mapped image dataset, each only its rows:
+# the local metric's features and the pair tables' identical-frame labels
+# come out whole on every process, equal to one process reading it all.
+_READ_BY_PROCESS = r"""
+import json, sys
+import numpy as np
+from p2v_jax import distributed
+distributed.initialize(sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
+import jax
+from experiments.configs import nav
+from p2v_jax import files, mesh, models, neighbors
+from p2v_jax.data import pairs
+from p2v_jax.data.dataset import TrajectoryDataset
+path, out = sys.argv[1], sys.argv[2]
+ds = TrajectoryDataset.load(path, map_frames=True)
+assert isinstance(ds.obs, np.memmap)
+config = nav.get_config("c_maze_image")
+metric, params = models.build_local_metric(config, ds.obs, 0)
+query, _ = neighbors.encode_all(metric, params, ds.obs)
+tables = pairs.build_pair_tables(ds, np.unique(ds.traj_id), 1, 1.0,
+                                 map_rows=mesh.by_process_rows)
+rank = jax.process_index()
+np.savez(f"{out}.{rank}.npz", query=np.asarray(query),
+         label=tables.pos_label)
+with open(f"{out}.{rank}.json", "w") as f:
+  json.dump({"rows": mesh.process_row_ranges(len(ds.obs), mesh.data_mesh()),
+             "read": files.mapped_bytes(path)}, f)
+"""
+
+
+def _free_port():
+  with socket.socket() as s:
+    s.bind(("localhost", 0))
+    return s.getsockname()[1]
+
+
+def test_each_process_reads_only_its_rows_of_the_frames(tmp_path):
+  from p2v_jax import models, neighbors  # pylint: disable=import-outside-toplevel
+  from experiments.configs import nav  # pylint: disable=import-outside-toplevel
+  from p2v_jax.data import pairs  # pylint: disable=import-outside-toplevel
+  from p2v_jax.data.dataset import TrajectoryDataset  # pylint: disable=import-outside-toplevel
+  rng = np.random.default_rng(0)
+  # 4 000 frames of 12 KiB (47 MiB; the kernel maps a file's pages in
+  # folios of up to 2 MiB, so a half must be large against that): 200
+  # trajectories of 20, some steps repeated
+  n = 4000
+  obs = rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8)
+  obs[1::7] = obs[0::7][:len(obs[1::7])]
+  ds = TrajectoryDataset(
+      obs=obs, traj_id=np.repeat(np.arange(200, dtype=np.int32), 20),
+      t=np.tile(np.arange(20, dtype=np.int32), 200), meta={})
+  path = str(tmp_path / "frames.npz")
+  ds.save(path)
+  script = tmp_path / "read.py"
+  script.write_text(_READ_BY_PROCESS)
+  address = f"localhost:{_free_port()}"
+  env = dict(os.environ, PYTHONPATH=REPO)
+  procs = [subprocess.Popen(  # pylint: disable=consider-using-with
+      [sys.executable, str(script), path, str(tmp_path / "out"), address,
+       "2", str(rank)], cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
+           for rank in range(2)]
+  for proc in procs:
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+  config = nav.get_config("c_maze_image")
+  metric, params = models.build_local_metric(config, obs, 0)
+  query, _ = neighbors.encode_all(metric, params, obs)
+  labels = pairs.build_pair_tables(ds, np.unique(ds.traj_id), 1, 1.0).pos_label
+  assert 0 < labels.tolist().count(0.0) < len(labels)  # both kinds of step
+  for rank in range(2):
+    with np.load(tmp_path / f"out.{rank}.npz") as got:
+      np.testing.assert_array_equal(got["query"], np.asarray(query))
+      np.testing.assert_array_equal(got["label"], labels)
+    seen = files.read_json(tmp_path / f"out.{rank}.json")
+    assert seen["rows"] == [[0, n // 2], [n // 2, n]]
+    # its half of the frames, and the pages beyond it that the kernel maps
+    # with a fault; never the whole file
+    assert 0.45 * obs.nbytes <= seen["read"] <= 0.6 * obs.nbytes, seen

@@ -1,5 +1,6 @@
 """Tests of the local metric: losses, pair tables, sampling, training."""
 
+import itertools
 import math
 
 import jax
@@ -147,6 +148,33 @@ def test_pair_tables_k_longer_than_split_trajectories():
   assert table_set(tables) == {(4, 5, 0.5), (5, 4, 0.5)}
 
 
+@pytest.mark.parametrize("max_k", [1, 2])
+def test_pair_tables_by_row_ranges_equal_the_direct_ones(max_k):
+  # map_rows computes the identical-frame check over row ranges (a
+  # multi-process run: each process its own rows); here in three ranges
+  def three_ranges(fn, m):
+    cuts = [0, m // 3, 2 * m // 3, m]
+    return np.concatenate([fn(a, b) for a, b in itertools.pairwise(cuts)])
+
+  ds = hand_dataset()
+  for split in (np.array([0, 1]), np.array([1])):
+    direct = pairs_lib.build_pair_tables(ds, split, max_k=max_k)
+    ranged = pairs_lib.build_pair_tables(ds, split, max_k=max_k,
+                                         map_rows=three_ranges)
+    assert table_set(ranged) == table_set(direct)
+    np.testing.assert_array_equal(ranged.pos_label, direct.pos_label)
+
+
+def test_identical_steps_reads_blocks_of_rows():
+  obs = np.array([[0.0], [0.0], [1.0], [1.0], [1.0], [3.0]], np.float32)
+  expect = [True, False, True, True, False]
+  for block in (1, 2, 5):
+    got = pairs_lib.identical_steps(obs, 1, 0.1, 0, 5, block=block)
+    assert got.tolist() == expect
+  assert pairs_lib.identical_steps(obs, 1, 0.1, 2, 4).tolist() == [True, True]
+  assert pairs_lib.identical_steps(obs, 1, 0.1, 3, 3).shape == (0,)
+
+
 def test_pair_tables_need_a_step():
   ds = make_dataset([[0.0], [1.0]], [1, 1])
   with pytest.raises(ValueError, match="single frame"):
@@ -196,6 +224,25 @@ def test_sample_pairs_labels():
 
 
 # Accuracy by class.
+
+
+@pytest.mark.parametrize("loss_type", ["smooth_l1", "infonce"])
+def test_scores_from_features_equal_the_scores_of_the_frames(loss_type):
+  # what a process holding only its rows of frames scores held-out pairs
+  # with: the gathered features, combined
+  from p2v_jax import neighbors  # pylint: disable=import-outside-toplevel
+  obs = np.random.default_rng(2).normal(size=(300, 3)).astype(np.float32)
+  metric, params = make_metric(obs, seed=1, loss_type=loss_type)
+  rng = np.random.default_rng(3)
+  first, second = rng.integers(0, 300, 250), rng.integers(0, 300, 250)
+  direct = lm.score_pairs(metric, params, obs, first, second, batch_size=64)
+  encoded = lm.score_encoded_pairs(
+      metric, params, neighbors.encode_all(metric, params, obs), first,
+      second, batch_size=64)
+  assert encoded.shape == (250,) and encoded.dtype == np.float32
+  np.testing.assert_allclose(encoded, direct, rtol=1e-6, atol=1e-6)
+  assert lm.score_encoded_pairs(metric, params, neighbors.encode_all(
+      metric, params, obs), first[:0], second[:0]).shape == (0,)
 
 
 def test_accuracy_by_class_by_hand():

@@ -101,8 +101,14 @@ class TrajectoryDataset:
     atomic_savez(path, **arrays)
 
   @classmethod
-  def load(cls, path: str | os.PathLike) -> TrajectoryDataset:
-    """Loads and validates a dataset file; raises DataError naming the file."""
+  def load(cls, path: str | os.PathLike, *,
+           map_frames: bool = False) -> TrajectoryDataset:
+    """Loads and validates a dataset file; raises DataError naming the file.
+
+    `map_frames`: image frames (uint8 `obs`) stay in the file, as a
+    read-only memory map (`files.npz_memmap`), and are read only where
+    indexed; states, and frames the archive compresses, are read whole.
+    """
     path = os.fspath(path)
     if not os.path.exists(path):
       raise DataError(f"{path}: dataset file does not exist")
@@ -112,7 +118,13 @@ class TrajectoryDataset:
         raise DataError(f"{path}: a single array (.npy), not an .npz "
                         "archive of named arrays")
       with loaded as f:
-        arrays = {k: f[k] for k in f.files}
+        mapped = files.npz_memmap(path, "obs") if map_frames else None
+        if mapped is not None and mapped.dtype != np.uint8:
+          mapped = None  # states are small: read them whole
+        arrays = {k: f[k] for k in f.files
+                  if mapped is None or k != "obs"}
+        if mapped is not None:
+          arrays["obs"] = mapped
     except ValueError as e:
       if "pickle" in str(e).lower():
         raise DataError(f"{path}: not an .npz of plain arrays (numpy would "

@@ -63,10 +63,27 @@ class PairTables:
   identical_tol: float
 
 
+def identical_steps(obs: np.ndarray, k: int, tol: float, lo: int,
+                    hi: int, block: int = 1024) -> np.ndarray:
+  """bool [hi - lo]: whether frame r and frame r + k are identical
+  (`obs_distance` <= `tol`) for r in [lo, hi), read in blocks of rows."""
+  out = [obs_distance(obs[a:min(a + block, hi)],
+                      obs[a + k:min(a + block, hi) + k]) <= tol
+         for a in range(lo, hi, block)]
+  return np.concatenate(out) if out else np.zeros((0,), bool)
+
+
 def build_pair_tables(ds: TrajectoryDataset, trajectories: np.ndarray,
                       max_k: int = 1,
-                      identical_tol: float | None = None) -> PairTables:
-  """k-step pair tables over the frames of `trajectories`."""
+                      identical_tol: float | None = None,
+                      map_rows=None) -> PairTables:
+  """k-step pair tables over the frames of `trajectories`.
+
+  `map_rows(fn, m)`, when given, computes `fn(lo, hi)` -> [hi - lo] over
+  row ranges of [0, m) and returns the whole [m] (a multi-process run
+  passes `mesh.by_process_rows`, so each process compares only its own
+  rows of frames); by default the identical-frame check reads the pairs'
+  frames directly."""
   if identical_tol is None:
     identical_tol = identical_tolerance(ds)
   in_split = np.isin(ds.traj_id, trajectories)
@@ -78,7 +95,11 @@ def build_pair_tables(ds: TrajectoryDataset, trajectories: np.ndarray,
     ok = (ds.traj_id[i] == ds.traj_id[i + k]) & in_split[i]
     i = i[ok]
     j = i + k
-    same = obs_distance(ds.obs[i], ds.obs[j]) <= identical_tol
+    if map_rows is None:
+      same = obs_distance(ds.obs[i], ds.obs[j]) <= identical_tol
+    else:
+      same = map_rows(lambda lo, hi, k=k: identical_steps(
+          ds.obs, k, identical_tol, lo, hi), n - k)[i]
     label = np.where(same, 0.0, k / max_k).astype(np.float32)
     firsts += [i, j]
     seconds += [j, i]
