@@ -16,8 +16,9 @@ from p2v_jax.paper import kill_resume
 def main(out):
   one, two = os.path.join(out, "one"), os.path.join(out, "two")
   a, b = kill_resume.metrics(one), kill_resume.metrics(two)
+  expected = ("processes", "frames_read")  # what a 2-process run adds
   differ = {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b))
-            if a.get(k) != b.get(k)}
+            if a.get(k) != b.get(k) and k not in expected}
   same_files = {name: filecmp.cmp(os.path.join(one, name),
                                   os.path.join(two, name), shallow=False)
                 for name in ("embedding.npy", "graph.npz")}
@@ -34,11 +35,11 @@ def main(out):
     cells = [f"{row[s] / 2**20:.1f} ({row[s] / total:.3f})"
              for row in read["bytes_by_process"]]
     lines.append(f"| {stage} | " + " | ".join(cells) + " |")
-  summary = {"metrics_that_differ": differ, "identical_files": same_files,
+  summary = {"metrics_that_differ": differ,
+             "metrics_compared": len(set(a) | set(b)) - len(expected), "identical_files": same_files,
              "success_rate": results["success_rate"],
              "heldout_success_rate": results.get("heldout_success_rate"),
-             "baselines": {k: v.get("success_rate") for k, v in
-                           results.get("baselines", {}).items()},
+             "baselines": results.get("baselines"),
              "timings_one": files.read_json(os.path.join(
                  one, "results.json"))["timings_s"],
              "timings_two": results["timings_s"]}
