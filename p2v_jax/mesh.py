@@ -107,15 +107,17 @@ def process_row_ranges(n: int, mesh: Mesh) -> list[tuple[int, int]]:
   return [ranges.get(p, (n, n)) for p in range(jax.process_count())]
 
 
-def gather_process_rows(local: np.ndarray, n: int,
-                        mesh: Mesh | None = None) -> np.ndarray:
+def gather_process_rows(local: np.ndarray, n: int, mesh: Mesh | None = None,
+                        ranges: list[tuple[int, int]] | None = None
+                        ) -> np.ndarray:
   """This process's rows of an [n, ...] result (`local`, its
-  `process_row_ranges` entry) gathered with every other process's into the
-  whole [n, ...], on every process. Collective: every process calls it.
-  One process: `local`, which is then all n rows."""
+  `process_row_ranges` entry, or its entry of `ranges`: consecutive
+  [lo, hi) per process covering [0, n)) gathered with every other
+  process's into the whole [n, ...], on every process. Collective: every
+  process calls it. One process: `local`, which is then all n rows."""
   if jax.process_count() == 1:
     return np.asarray(local)
-  ranges = process_row_ranges(n, mesh or data_mesh())
+  ranges = ranges or process_row_ranges(n, mesh or data_mesh())
   lo, hi = ranges[jax.process_index()]
   if len(local) != hi - lo:
     raise ValueError(f"gather_process_rows: {len(local)} local rows, this "

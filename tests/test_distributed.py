@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -152,20 +153,34 @@ def test_two_processes_match_one_process_on_two_devices(tmp_path):
                      os.path.join(two, "embedding.npy"), shallow=False)
 
 
+# per-frame stand-ins for the VAE's held-out terms [M, 2], cheap to compile
+# (the script below jits the same)
+def _frame_terms(variables, x):
+  del variables
+  flat = x.reshape(x.shape[0], -1).astype(jnp.float32)
+  return jnp.stack([flat.mean(1), flat.std(1)], axis=-1)
+
+
 # Two processes read one memory-mapped image dataset, each only its rows:
-# the local metric's features and the pair tables' identical-frame labels
-# come out whole on every process, equal to one process reading it all.
+# the local metric's features, the pair tables' identical-frame labels and
+# the VAE baseline's mean frame, held-out losses and latents come out whole
+# on every process, equal to one process reading it all.
 _READ_BY_PROCESS = r"""
 import json, sys
 import numpy as np
 from p2v_jax import distributed
 distributed.initialize(sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
 import jax
+import jax.numpy as jnp
 from experiments.configs import nav
 from p2v_jax import files, mesh, models, neighbors
 from p2v_jax.data import pairs
 from p2v_jax.data.dataset import TrajectoryDataset
 path, out = sys.argv[1], sys.argv[2]
+VAE_FRAMES = int(sys.argv[6])
+TERMS = jax.jit(lambda variables, x: jnp.stack(
+    [x.reshape(x.shape[0], -1).astype(jnp.float32).mean(1),
+     x.reshape(x.shape[0], -1).astype(jnp.float32).std(1)], axis=-1))
 ds = TrajectoryDataset.load(path, map_frames=True)
 assert isinstance(ds.obs, np.memmap)
 config = nav.get_config("c_maze_image")
@@ -173,12 +188,18 @@ metric, params = models.build_local_metric(config, ds.obs, 0)
 query, _ = neighbors.encode_all(metric, params, ds.obs)
 tables = pairs.build_pair_tables(ds, np.unique(ds.traj_id), 1, 1.0,
                                  map_rows=mesh.by_process_rows)
+read = files.mapped_bytes(path)
+from p2v_jax.baselines import vae
+few = ds.obs[:VAE_FRAMES]  # the VAE's readers, by rows, on fewer frames
+held = np.sort(np.random.default_rng(0).choice(VAE_FRAMES, 50, replace=False))
+held_terms = vae._evaluate(None, few, held, 16, TERMS)
 rank = jax.process_index()
 np.savez(f"{out}.{rank}.npz", query=np.asarray(query),
-         label=tables.pos_label)
+         label=tables.pos_label, mean_image=vae._mean_image(few, held, None),
+         held_terms=[held_terms[k] for k in sorted(held_terms)])
 with open(f"{out}.{rank}.json", "w") as f:
   json.dump({"rows": mesh.process_row_ranges(len(ds.obs), mesh.data_mesh()),
-             "read": files.mapped_bytes(path)}, f)
+             "read": read}, f)
 """
 
 
@@ -205,13 +226,15 @@ def test_each_process_reads_only_its_rows_of_the_frames(tmp_path):
       t=np.tile(np.arange(20, dtype=np.int32), 200), meta={})
   path = str(tmp_path / "frames.npz")
   ds.save(path)
+  vae_frames = 200
   script = tmp_path / "read.py"
   script.write_text(_READ_BY_PROCESS)
   address = f"localhost:{_free_port()}"
   env = dict(os.environ, PYTHONPATH=REPO)
   procs = [subprocess.Popen(  # pylint: disable=consider-using-with
       [sys.executable, str(script), path, str(tmp_path / "out"), address,
-       "2", str(rank)], cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
+       "2", str(rank), str(vae_frames)],
+      cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
            for rank in range(2)]
   for proc in procs:
     _, err = proc.communicate(timeout=300)
@@ -221,10 +244,22 @@ def test_each_process_reads_only_its_rows_of_the_frames(tmp_path):
   query, _ = neighbors.encode_all(metric, params, obs)
   labels = pairs.build_pair_tables(ds, np.unique(ds.traj_id), 1, 1.0).pos_label
   assert 0 < labels.tolist().count(0.0) < len(labels)  # both kinds of step
+  # the VAE baseline's mean frame and held-out terms, from each process's
+  # rows: the bits of one process reading them all
+  from p2v_jax.baselines import vae  # pylint: disable=import-outside-toplevel
+  few = obs[:vae_frames]
+  held = np.sort(np.random.default_rng(0).choice(vae_frames, 50,
+                                                 replace=False))
+  mean_image = vae._mean_image(few, held, None)  # pylint: disable=protected-access
+  held_terms = vae._evaluate(None, few, held, 16, jax.jit(_frame_terms))  # pylint: disable=protected-access
+  assert mean_image.shape == (64, 64, 3) and mean_image.dtype == np.float64
   for rank in range(2):
     with np.load(tmp_path / f"out.{rank}.npz") as got:
       np.testing.assert_array_equal(got["query"], np.asarray(query))
       np.testing.assert_array_equal(got["label"], labels)
+      np.testing.assert_array_equal(got["mean_image"], mean_image)
+      np.testing.assert_array_equal(
+          got["held_terms"], [held_terms[k] for k in sorted(held_terms)])
     seen = files.read_json(tmp_path / f"out.{rank}.json")
     assert seen["rows"] == [[0, n // 2], [n // 2, n]]
     # its half of the frames, and the pages beyond it that the kernel maps

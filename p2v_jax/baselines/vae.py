@@ -163,15 +163,40 @@ class VaeResult:
     return self.net.bind(self.params).latent
 
 
+def _own_positions(idx: np.ndarray, n: int, mesh) -> list[tuple[int, int]]:
+  """Per process, the [a, b) of sorted row ids `idx` (into [0, n)) that
+  fall in the rows its devices hold (`mesh_lib.process_row_ranges`)."""
+  ranges = mesh_lib.process_row_ranges(n, mesh or mesh_lib.data_mesh())
+  return [(int(np.searchsorted(idx, lo)), int(np.searchsorted(idx, hi)))
+          for lo, hi in ranges]
+
+
+def _mean_image(obs: np.ndarray, train_idx: np.ndarray, mesh) -> np.ndarray:
+  """float64 [H, W, C] mean of the training frames, in [0, 1]. With
+  several processes each adds up the frames of its own rows (exact int64
+  sums, gathered): the same float64 as `mean` over all of them, whose
+  partial sums of uint8 are exact too, without reading other rows."""
+  if jax.process_count() == 1:
+    images = obs[train_idx]
+    images = images[..., None] if images.ndim == 3 else images
+    return images.mean(axis=0, dtype=np.float64) / 255.0
+  a, b = _own_positions(train_idx, len(obs), mesh)[jax.process_index()]
+  total = np.zeros(obs.shape[1:], np.int64)
+  for lo in range(a, b, 1024):
+    total += obs[train_idx[lo:min(lo + 1024, b)]].sum(axis=0, dtype=np.int64)
+  total = distributed.gather_from_processes(total).sum(axis=0)
+  mean = total.astype(np.float64) / len(train_idx)
+  return (mean[..., None] if obs.ndim == 3 else mean) / 255.0
+
+
 def _build(obs: np.ndarray, train_idx: np.ndarray, latent: int,
-           likelihood: str | None, obs_std: float | None, seed: int):
+           likelihood: str | None, obs_std: float | None, seed: int,
+           mesh=None):
   if obs.dtype == np.uint8 and obs.ndim in (3, 4):
     kind = "image"
     likelihood = likelihood or "bernoulli"
     std = 0.1 if obs_std is None else obs_std
-    images = obs[train_idx]
-    images = images[..., None] if images.ndim == 3 else images
-    mean_image = images.mean(axis=0, dtype=np.float64) / 255.0
+    mean_image = _mean_image(obs, train_idx, mesh)
 
     def module_fn(rngs):
       return ImageVAE(mean_image, latent=latent, likelihood=likelihood,
@@ -213,9 +238,18 @@ def _chunked(fn: Callable, variables, obs: np.ndarray,
 
 
 def _evaluate(variables, obs: np.ndarray, idx: np.ndarray, chunk: int,
-              eval_fn: Callable) -> dict[str, float]:
-  """Held-out metrics, decoding the encoder mean (no sampling noise)."""
-  terms = _chunked(eval_fn, variables, obs[idx], chunk)  # [M, 2]
+              eval_fn: Callable, mesh=None) -> dict[str, float]:
+  """Held-out metrics, decoding the encoder mean (no sampling noise). With
+  several processes each computes the per-frame terms of the held-out
+  frames in its own rows, gathered in `idx` order (sorted)."""
+  if jax.process_count() == 1:
+    terms = _chunked(eval_fn, variables, obs[idx], chunk)  # [M, 2]
+  else:
+    positions = _own_positions(idx, len(obs), mesh)
+    a, b = positions[jax.process_index()]
+    terms = mesh_lib.gather_process_rows(
+        _chunked(eval_fn, variables, obs[idx[a:b]], chunk), len(idx),
+        ranges=positions)
   recon, kl = terms[:, 0].astype(np.float64), terms[:, 1].astype(np.float64)
   per = int(np.prod(obs.shape[1:]))
   return {"recon_loss": float(recon.mean() / per), "kl": float(kl.mean()),
@@ -295,7 +329,8 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
     raise ValueError(f"need frames for both training and held-out, got N={n}")
   perm = np.random.default_rng(seed).permutation(n)
   holdout_idx, train_idx = np.sort(perm[:n_hold]), np.sort(perm[n_hold:])
-  kind, net, params = _build(obs, train_idx, latent, likelihood, obs_std, seed)
+  kind, net, params = _build(obs, train_idx, latent, likelihood, obs_std, seed,
+                             mesh)
   image = kind == "image"
   batch_size = batch_size or (64 if image else 256)
   steps_per_call = steps_per_call or (5 if image else 500)
@@ -309,7 +344,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   eval_chunk = min(eval_chunk, n_hold)
   constants = net.constants
   init_metrics = _evaluate((params, constants), obs, holdout_idx, eval_chunk,
-                           eval_fn)
+                           eval_fn, mesh)
 
   optimizer = optax.adam(learning_rate)
   state = training.init_state(params, optimizer)
@@ -340,7 +375,7 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
   params = distributed.to_host(state.params) if mesh is not None else (
       state.params)
   metrics = _evaluate((params, constants), obs, holdout_idx, eval_chunk,
-                      eval_fn)
+                      eval_fn, mesh)
   return VaeResult(
       net=net, params=params, kind=kind, metrics=metrics,
       init_metrics=init_metrics, obs_shape=tuple(obs.shape[1:]),
@@ -431,7 +466,9 @@ def vae_embedding(config, ds: TrajectoryDataset, workdir: str,
   result = train_vae(ds.obs, latent=c.vae_latent, steps=c.vae_steps or None,
                      seed=config.seed, mesh=mesh,
                      mesh_groups=config.get("mesh_groups", 0))
-  emb = encode_all(result, ds.obs)
+  # several processes: each encodes the frames of its own rows
+  emb = mesh_lib.by_process_rows(
+      lambda lo, hi: encode_all(result, ds.obs[lo:hi]), ds.num_frames, mesh)
   info = {"latent": c.vae_latent, "steps": result.steps,
           "train_seconds": round(result.train_time_s, 1),
           "heldout": result.metrics, "heldout_at_init": result.init_metrics}

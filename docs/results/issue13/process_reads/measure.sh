@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Each process of a 2-process image run reads its own rows of the frames:
-#   bash docs/results/issue13/process_reads/measure.sh OUT
+#   bash docs/results/issue13/process_reads/measure.sh OUT [more experiments.run flags]
 # Run A: one process on 2 forced CPU devices (np.load reads the whole file).
 # Run B: 2 processes of one device each (experiments.launch), on A's
 # dataset.npz and heldout.npz, whose frames each process memory-maps.
@@ -8,7 +8,8 @@
 # process of B had read after each stage (results.json `frames_read`).
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
-OUT=${1:?usage: measure.sh OUT}
+OUT=${1:?usage: measure.sh OUT [flags]}
+shift
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 ARGS=(--config=experiments/configs/nav.py:c_maze_image
       --config.local_metric.steps=400 --config.local_metric.checkpoint_every=200
@@ -16,7 +17,7 @@ ARGS=(--config=experiments/configs/nav.py:c_maze_image
       --config.eval.episodes=200
       "--config.eval.baselines=('sptm_1step','sptm_full','random','oracle')"
       --config.eval.closed_loop_episodes=0 --config.agent.practice_episodes=0
-      --config.figures=False --config.quiet=True --config.compile_cache=off)
+      --config.figures=False --config.quiet=True --config.compile_cache=off "$@")
 mkdir -p "$OUT/one" "$OUT/two"
 XLA_FLAGS=--xla_force_host_platform_device_count=2 /usr/bin/time -v \
     python -m experiments.run "${ARGS[@]}" --workdir="$OUT/one" \
