@@ -21,7 +21,13 @@ def main(out):
             if a.get(k) != b.get(k) and k not in expected}
   same_files = {name: filecmp.cmp(os.path.join(one, name),
                                   os.path.join(two, name), shallow=False)
-                for name in ("embedding.npy", "graph.npz")}
+                for name in ("embedding.npy", "graph.npz", "vae_embedding.npy")
+                if os.path.exists(os.path.join(one, name))}
+  if os.path.exists(os.path.join(one, "vae.json")):  # the VAE baseline ran
+    vae_one, vae_two = (files.read_json(os.path.join(d, "vae.json"))
+                        for d in (one, two))
+    same_files["vae.json heldout, heldout_at_init"] = all(
+        vae_one[k] == vae_two[k] for k in ("heldout", "heldout_at_init"))
   results = files.read_json(os.path.join(two, "results.json"))
   read = results["frames_read"]
   total = read["frames_bytes"]
@@ -36,7 +42,8 @@ def main(out):
              for row in read["bytes_by_process"]]
     lines.append(f"| {stage} | " + " | ".join(cells) + " |")
   summary = {"metrics_that_differ": differ,
-             "metrics_compared": len(set(a) | set(b)) - len(expected), "identical_files": same_files,
+             "metrics_compared": len(set(a) | set(b)) - len(expected),
+             "identical_files": same_files,
              "success_rate": results["success_rate"],
              "heldout_success_rate": results.get("heldout_success_rate"),
              "baselines": results.get("baselines"),
