@@ -274,8 +274,13 @@ def train_plan2vec(config, inputs: np.ndarray, graph: graph_lib.Graph,
       expectile_tau=c.get("expectile_tau", 0.7), qrl_cap=qrl_cap,
       qrl_penalty=c.get("qrl_penalty", 100.0),
       mesh_groups=config.get("mesh_groups", 0))
-  obs, graph, table = mesh_lib.replicate((jnp.asarray(inputs), graph, table),
-                                         mesh)
+  if inputs.ndim > 2:  # a conv Phi's frames: split by rows over the mesh,
+    # each process reading its own (the batch's frames are gathered in jit)
+    obs = mesh_lib.split_rows(inputs, mesh)
+    graph, table = mesh_lib.replicate((graph, table), mesh)
+  else:
+    obs, graph, table = mesh_lib.replicate(
+        (jnp.asarray(inputs), graph, table), mesh)
   ckpt = Checkpointer(os.path.join(workdir, "checkpoints", "plan2vec"))
   state = run_resumable(
       stage="plan2vec", state=state,

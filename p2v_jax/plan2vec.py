@@ -20,6 +20,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import nnx
 
@@ -350,3 +351,19 @@ def embed_nodes(net: Network, params: Any, obs: jax.Array) -> jax.Array:
   One compile per (net, obs shape); `net` is static (hashed by identity).
   """
   return embed_all(net, params, obs)
+
+
+def embed_every_node(net: Network, params: Any, inputs: np.ndarray,
+                     mesh=None) -> np.ndarray:
+  """Phi of every node on the host: float32 [N, d], from `inputs` as
+  models.phi_inputs gives them. With several processes and images (a conv
+  Phi over memory-mapped frames) each process embeds the frames of its own
+  rows (`mesh_lib.process_row_ranges`) and the rows are gathered, so no
+  process reads the others' frames. Collective then: every process calls
+  it."""
+  if inputs.ndim > 2 and jax.process_count() > 1:
+    return mesh_lib.by_process_rows(
+        lambda lo, hi: np.asarray(embed_nodes(net, params,
+                                              jnp.asarray(inputs[lo:hi]))),
+        len(inputs), mesh)
+  return np.asarray(embed_nodes(net, params, jnp.asarray(inputs)))

@@ -189,6 +189,24 @@ query, _ = neighbors.encode_all(metric, params, ds.obs)
 tables = pairs.build_pair_tables(ds, np.unique(ds.traj_id), 1, 1.0,
                                  map_rows=mesh.by_process_rows)
 read = files.mapped_bytes(path)
+# a conv Phi over the frames (plan2vec.input=pixels): one value-iteration
+# step on the pipeline's path, then Phi of every node
+from p2v_jax import graph as graph_lib, pipeline, plan2vec as p2v_lib
+from p2v_jax.metric_writer import MetricWriter
+n = len(ds.obs)
+rng = np.random.default_rng(1)
+graph = graph_lib.from_neighbors(
+    rng.integers(0, n, (n, 4)).astype(np.int32),
+    rng.uniform(0.5, 1.0, (n, 4)).astype(np.float32), np.ones((n, 4), bool))
+config.plan2vec.update(input="pixels", latent=8, steps=1, steps_per_call=1,
+                       checkpoint_every=1, uniform_batch=16, rollout_agents=2,
+                       rollout_horizon=4)
+config.quiet = True
+net, phi_params = pipeline.train_plan2vec(
+    config, ds.obs, graph, f"{out}_phi", MetricWriter(f"{out}_phi.jsonl"),
+    mesh.data_mesh())
+phi = p2v_lib.embed_every_node(net, phi_params, ds.obs, mesh.data_mesh())
+read_phi = files.mapped_bytes(path)
 from p2v_jax.baselines import vae
 few = ds.obs[:VAE_FRAMES]  # the VAE's readers, by rows, on fewer frames
 held = np.sort(np.random.default_rng(0).choice(VAE_FRAMES, 50, replace=False))
@@ -196,10 +214,12 @@ held_terms = vae._evaluate(None, few, held, 16, TERMS)
 rank = jax.process_index()
 np.savez(f"{out}.{rank}.npz", query=np.asarray(query),
          label=tables.pos_label, mean_image=vae._mean_image(few, held, None),
-         held_terms=[held_terms[k] for k in sorted(held_terms)])
+         held_terms=[held_terms[k] for k in sorted(held_terms)], phi=phi,
+         **{f"phi_param_{i}": np.asarray(leaf) for i, leaf in
+            enumerate(jax.tree_util.tree_leaves(phi_params))})
 with open(f"{out}.{rank}.json", "w") as f:
   json.dump({"rows": mesh.process_row_ranges(len(ds.obs), mesh.data_mesh()),
-             "read": read}, f)
+             "read": read, "read_phi": read_phi}, f)
 """
 
 
@@ -253,6 +273,14 @@ def test_each_process_reads_only_its_rows_of_the_frames(tmp_path):
   mean_image = vae._mean_image(few, held, None)  # pylint: disable=protected-access
   held_terms = vae._evaluate(None, few, held, 16, jax.jit(_frame_terms))  # pylint: disable=protected-access
   assert mean_image.shape == (64, 64, 3) and mean_image.dtype == np.float64
+  # the conv Phi the processes trained, rebuilt here from its leaves: its
+  # embedding of every node, gathered from the processes' rows, is this
+  # process's embedding of all frames at once, bit for bit
+  from p2v_jax import plan2vec as p2v_lib  # pylint: disable=import-outside-toplevel
+  pixels = nav.get_config("c_maze_image")
+  pixels.plan2vec.update(input="pixels", latent=8)
+  net, init = models.build_embedding(pixels, obs, pixels.seed + 7)
+  leaves, treedef = jax.tree_util.tree_flatten(init)
   for rank in range(2):
     with np.load(tmp_path / f"out.{rank}.npz") as got:
       np.testing.assert_array_equal(got["query"], np.asarray(query))
@@ -260,8 +288,15 @@ def test_each_process_reads_only_its_rows_of_the_frames(tmp_path):
       np.testing.assert_array_equal(got["mean_image"], mean_image)
       np.testing.assert_array_equal(
           got["held_terms"], [held_terms[k] for k in sorted(held_terms)])
+      trained = [got[f"phi_param_{i}"] for i in range(len(leaves))]
+      assert any(np.any(a != b) for a, b in zip(trained, leaves))  # it trained
+      phi = p2v_lib.embed_every_node(
+          net, jax.tree_util.tree_unflatten(treedef, trained), obs)
+      np.testing.assert_array_equal(got["phi"], phi)
     seen = files.read_json(tmp_path / f"out.{rank}.json")
     assert seen["rows"] == [[0, n // 2], [n // 2, n]]
     # its half of the frames, and the pages beyond it that the kernel maps
-    # with a fault; never the whole file
+    # with a fault; never the whole file, a conv Phi's training and
+    # embedding of every node included
     assert 0.45 * obs.nbytes <= seen["read"] <= 0.6 * obs.nbytes, seen
+    assert seen["read_phi"] <= 0.6 * obs.nbytes, seen

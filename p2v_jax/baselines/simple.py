@@ -71,7 +71,7 @@ def fit_random(inputs: FitInputs) -> Fitted:
   net, params = models.build_embedding(config, phi_in, seed)
   return Fitted(note="Phi with untrained weights, same architecture",
                 goal_cost=planning.embedding_cost,
-                aux=p2v_lib.embed_nodes(net, params, jnp.asarray(phi_in)))
+                aux=p2v_lib.embed_every_node(net, params, phi_in))
 
 
 def fit_oracle(inputs: FitInputs) -> Fitted:

@@ -126,8 +126,8 @@ def evaluate_run(config, ds: TrajectoryDataset, graph: graph_lib.Graph,
   """
   c = config.eval
   truth, radius, pairs = scoring_setup(c, ds)
-  embedding = np.asarray(
-      p2v_lib.embed_nodes(net, params, jnp.asarray(inputs)), np.float32)
+  embedding = np.asarray(p2v_lib.embed_every_node(net, params, inputs),
+                         np.float32)
   files.save_npy(os.path.join(workdir, "embedding.npy"), embedding)
   starts, goals = jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1])
   optimal = planning.fewest_hops_to_goal(graph, pairs[:, 0], pairs[:, 1],
@@ -295,7 +295,7 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   start_frames = heldout.obs[pairs[:, 0]]
   start_nodes, _ = nbr_lib.nearest_nodes(metric, lm_params, start_frames,
                                          ds.obs)
-  node_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(inputs))
+  node_emb = p2v_lib.embed_every_node(net, params, inputs)
   goal_inputs = models.phi_inputs(config, metric, lm_params,
                                   heldout.obs[pairs[:, 1]])
   goal_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(goal_inputs))
