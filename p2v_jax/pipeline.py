@@ -104,7 +104,9 @@ def load_dataset(config, workdir: str,
   """The run's dataset. In a multi-process run image frames stay in the
   file, memory-mapped (`TrajectoryDataset.load(map_frames=True)`): each
   process reads the rows its devices train on and encode
-  (`neighbors.encode_all`, `mesh.by_process_rows`), not the whole file."""
+  (`neighbors.encode_all`, `mesh.by_process_rows`), not the whole file.
+  A dataset the run generates is generated and saved by process 0 alone;
+  the others wait for the file."""
   map_frames = distributed.process_count() > 1
   if config.data_path:
     return TrajectoryDataset.load(config.data_path, map_frames=map_frames)
@@ -114,11 +116,15 @@ def load_dataset(config, workdir: str,
   if make_dataset is None:
     raise DataError(f"{path}: no dataset; set config.data_path or pass "
                     "make_dataset")
-  ds = make_dataset(config)
-  ds.save(path)
   if not map_frames:
+    ds = make_dataset(config)
+    ds.save(path)
     return ds
-  distributed.barrier("dataset_saved")  # process 0 wrote it
+  # several processes: process 0 renders and saves the dataset, the others
+  # wait for the file (they would render the same frames) and all map it
+  if distributed.is_writer():
+    make_dataset(config).save(path)
+  distributed.barrier("dataset_saved")
   return TrajectoryDataset.load(path, map_frames=True)
 
 
