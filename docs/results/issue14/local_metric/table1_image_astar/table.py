@@ -1,5 +1,5 @@
 """The local metric's loss and the planners on Table 1's table and c_maze
-layouts from images (10 000 frames, seed 0, today's Φ), from
+layouts from images (10 000 frames, seeds 0-2, today's Φ), from
 `experiments.beyond` folders under ROOT (default: runs/ beside this file)
 named after the loss: the four-rooms script's table, once per column.
 
