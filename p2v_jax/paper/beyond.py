@@ -43,10 +43,11 @@ COLUMNS = {
     "image_1000_heldout": ("nav", "c_maze_image", ("data.n_rollouts=100",),
                            "success_rate"),
     "four_rooms_image": ("nav", "four_rooms_image", (), "success_rate"),
-    # Table 1's table and c_maze columns from images (10 000 frames): where
-    # a loss or planner that wins on four rooms is checked on Table 1
+    # Table 1's columns from images (10 000 frames): where a loss or planner
+    # that wins on four rooms is checked on Table 1
     "table_image": ("nav", "table_image", (), "success_rate"),
     "c_maze_image": ("nav", "c_maze_image", (), "success_rate"),
+    "open_room_image": ("nav", "open_room_image", (), "success_rate"),
     "c_maze_state_smoke": ("nav", "c_maze_state,smoke", (), "success_rate"),
     # executed in OGBench's simulator (beyond_executed.py)
     "ogbench_giant_stitch": ("ogbench", "pointmaze-giant-stitch-v0", (),
