@@ -413,14 +413,14 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
     if make_heldout is None:
       raise ValueError("eval.heldout needs a make_heldout dataset factory")
     heldout = load_heldout(config, workdir, make_heldout)
-    results["heldout_success_rate"] = timed(
-        "eval_heldout", lambda: evaluation.evaluate_heldout(
-            config, heldout, metric, lm_params, net, params, graph, ds,
-            inputs))
+    default = config.eval.get("planner", "greedy")
+    names = list(dict.fromkeys([default, *results["planners"]]))
+    rates = timed("eval_heldout", lambda: evaluation.evaluate_heldout_planners(
+        config, heldout, metric, lm_params, net, params, graph, ds, inputs,
+        names))
+    results["heldout_success_rate"] = rates[default]
     for name, scores in results["planners"].items():
-      scores["heldout_success_rate"] = evaluation.evaluate_heldout(
-          config, heldout, metric, lm_params, net, params, graph, ds, inputs,
-          planner=name)
+      scores["heldout_success_rate"] = rates[name]
   if config.eval.get("closed_loop_episodes", 0):
     results["closed_loop"] = timed("eval_closed_loop", lambda: closed_loop
                                    .evaluate(config, ds, metric, lm_params,

@@ -10,6 +10,7 @@ check that each hop of Plan2Vec's walks could be taken.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import os
 import time
 from typing import Any
@@ -289,19 +290,35 @@ def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
   and walks by `planner` (default `eval.planner`, greedy); success is the
   true distance from its node to the goal frame's position.
   """
+  name = planner or config.eval.get("planner", "greedy")
+  return evaluate_heldout_planners(config, heldout, metric, lm_params, net,
+                                   params, graph, ds, inputs, (name,))[name]
+
+
+def evaluate_heldout_planners(config, heldout: TrajectoryDataset,
+                              metric: LocalMetric, lm_params, net, params,
+                              graph: graph_lib.Graph, ds: TrajectoryDataset,
+                              inputs: np.ndarray,
+                              planners: Sequence[str]) -> dict[str, float]:
+  """`evaluate_heldout` for each of `planners` ({name: success rate}) on the
+  same held-out pairs: the start nodes, Phi of every node and the goal
+  embeddings are computed once for all of them."""
   c = config.eval
   rng = np.random.default_rng(c.seed + 1)
   pairs = rng.integers(0, heldout.num_frames, (c.episodes, 2))
   start_frames = heldout.obs[pairs[:, 0]]
   start_nodes, _ = nbr_lib.nearest_nodes(metric, lm_params, start_frames,
                                          ds.obs)
-  node_emb = p2v_lib.embed_every_node(net, params, inputs)
+  node_emb = np.asarray(p2v_lib.embed_every_node(net, params, inputs))
   goal_inputs = models.phi_inputs(config, metric, lm_params,
                                   heldout.obs[pairs[:, 1]])
-  goal_emb = p2v_lib.embed_nodes(net, params, jnp.asarray(goal_inputs))
-  paths = plan_walks(config, planner or c.get("planner", "greedy"), graph,
-                     np.asarray(node_emb), starts=np.asarray(start_nodes),
-                     goal_emb=np.asarray(goal_emb))
-  dist = np.linalg.norm(ds.pos[paths] - heldout.pos[pairs[:, 1]][:, None],
-                        axis=-1)
-  return float(np.mean((dist < c.success_radius).any(axis=1)))
+  goal_emb = np.asarray(
+      p2v_lib.embed_nodes(net, params, jnp.asarray(goal_inputs)))
+  rates = {}
+  for name in planners:
+    paths = plan_walks(config, name, graph, node_emb,
+                       starts=np.asarray(start_nodes), goal_emb=goal_emb)
+    dist = np.linalg.norm(ds.pos[paths] - heldout.pos[pairs[:, 1]][:, None],
+                          axis=-1)
+    rates[name] = float(np.mean((dist < c.success_radius).any(axis=1)))
+  return rates
