@@ -1,5 +1,5 @@
 """The local metric's loss and the planners on Table 1's table and c_maze
-layouts from images (10 000 frames, seeds 0-2, today's Φ), from
+layouts (and open_room) from images (10 000 frames, seeds 0-2, today's Φ), from
 `experiments.beyond` folders under ROOT (default: runs/ beside this file)
 named after the loss: the four-rooms script's table, once per column.
 
@@ -10,7 +10,7 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-COLUMNS = ("table_image", "c_maze_image")
+COLUMNS = ("table_image", "c_maze_image", "open_room_image")
 
 
 def main(argv):
