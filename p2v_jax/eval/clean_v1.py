@@ -279,30 +279,20 @@ def learned_distances(config, embedding: np.ndarray, sources: np.ndarray
                    for s in sources])
 
 
-def evaluate_heldout(config, heldout: TrajectoryDataset, metric: LocalMetric,
-                     lm_params, net, params, graph: graph_lib.Graph,
-                     ds: TrajectoryDataset, inputs: np.ndarray,
-                     planner: str | None = None) -> float:
-  """`clean-v1-heldout`: start and goal frames never seen in training.
-
-  The agent places the start frame on the graph at the node its local
-  metric scores closest (no ground truth), embeds the goal frame with Phi,
-  and walks by `planner` (default `eval.planner`, greedy); success is the
-  true distance from its node to the goal frame's position.
-  """
-  name = planner or config.eval.get("planner", "greedy")
-  return evaluate_heldout_planners(config, heldout, metric, lm_params, net,
-                                   params, graph, ds, inputs, (name,))[name]
-
-
 def evaluate_heldout_planners(config, heldout: TrajectoryDataset,
                               metric: LocalMetric, lm_params, net, params,
                               graph: graph_lib.Graph, ds: TrajectoryDataset,
                               inputs: np.ndarray,
                               planners: Sequence[str]) -> dict[str, float]:
-  """`evaluate_heldout` for each of `planners` ({name: success rate}) on the
-  same held-out pairs: the start nodes, Phi of every node and the goal
-  embeddings are computed once for all of them."""
+  """`clean-v1-heldout`: start and goal frames never seen in training.
+
+  The agent places the start frame on the graph at the node its local
+  metric scores closest (no ground truth), embeds the goal frame with Phi,
+  and walks by each of `planners`; success is the true distance from its
+  node to the goal frame's position. Returns {planner: success rate}, all
+  on the same held-out pairs: the start nodes, Phi of every node and the
+  goal embeddings are computed once for all planners.
+  """
   c = config.eval
   rng = np.random.default_rng(c.seed + 1)
   pairs = rng.integers(0, heldout.num_frames, (c.episodes, 2))
