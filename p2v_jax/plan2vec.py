@@ -86,7 +86,7 @@ def init_state(params: nnx.State, optimizer: optax.GradientTransformation
 
 
 def embed_all(net: Network, params, obs: jax.Array,
-              chunk_size: int = 8192, mesh=None,
+              chunk_size: int | None = None, mesh=None,
               mesh_groups: int = 0) -> jax.Array:
   """Phi of every node, via `lax.map` over fixed chunks: [N, d]. With a
   `mesh` (p2v_jax/mesh.py) each chunk's rows are split over its devices
@@ -94,9 +94,20 @@ def embed_all(net: Network, params, obs: jax.Array,
   > 0 each chunk runs as that many fixed slices (`mesh_lib.grouped_rows`:
   the same bits on every mesh whose size divides it). Images (a conv Phi,
   `obs` [N, H, W(, C)]) run the chunks as an unrolled loop instead: XLA's
-  CPU backend runs convolutions inside a loop about 30x slower."""
+  CPU backend runs convolutions inside a loop about 30x slower.
+
+  `chunk_size` (default: 16 384 rows of flat inputs, 8 192 frames) bounds
+  a chunk; the rows are split into the fewest chunks of equal size, so each
+  chunk pads fewer rows than the device count (or `mesh_groups`) plus one
+  (10 000 nodes in two padded chunks of 8 192 embedded 64 % more rows
+  than needed). A row's bits do
+  not depend on the chunking.
+  """
   n = obs.shape[0]
-  size = min(n, chunk_size)
+  if chunk_size is None:
+    chunk_size = 8192 if obs.ndim > 2 else 16384
+  num_chunks = -(-n // chunk_size)
+  size = -(-n // num_chunks)
   multiple = mesh_groups or (1 if mesh is None else mesh.devices.size)
   size = -(-size // multiple) * multiple
   pad = (-n) % size

@@ -296,6 +296,35 @@ def test_embed_all_pads_chunks():
     np.testing.assert_allclose(emb, direct, rtol=1e-5, atol=1e-6)
 
 
+class _RowCounter:
+  """A stand-in network that records the shape of every chunk it embeds."""
+
+  def __init__(self):
+    self.shapes = []
+
+  def bind(self, params):
+    def embed(x):
+      self.shapes.append(x.shape)
+      return x[:, :1] * params
+    return embed
+
+
+@pytest.mark.parametrize("n, chunk_size, chunks, rows", [
+    (10_000, None, 1, 10_000),   # the default bound: one chunk, no padding
+    (20_001, 8192, 3, 20_001),   # 3 x 6 667, not 3 x 8 192
+    (10, 4, 3, 12),
+])
+def test_embed_all_pads_fewer_rows_than_chunks(n, chunk_size, chunks, rows):
+  counter = _RowCounter()
+  emb = plan2vec.embed_all(counter, jnp.float32(2.0),
+                           jnp.arange(n, dtype=jnp.float32)[:, None],
+                           chunk_size)
+  np.testing.assert_array_equal(emb[:, 0], 2.0 * np.arange(n))
+  (shape,) = counter.shapes  # lax.map traces the chunk once
+  assert shape[0] * -(-n // shape[0]) == rows
+  assert -(-n // shape[0]) == chunks
+
+
 def test_rollout_pairs_follow_edges():
   n, agents, horizon = 12, 6, 5
   graph = line_graph(n)
