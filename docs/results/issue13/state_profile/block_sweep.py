@@ -1,6 +1,7 @@
 """All-pairs search speed against (chunk_size, key_block), the trained c_maze
-state metric of a finished run, interleaved repeats; graphs compared bitwise."""
-import sys, time, numpy as np, jax
+state metric of a finished run, rounds one after another; graphs compared bitwise."""
+  python block_sweep.py WORKDIR C,KB ...
+import sys, time, numpy as np
 from p2v_jax import pipeline, neighbors, metric_writer
 
 from experiments.configs import nav
