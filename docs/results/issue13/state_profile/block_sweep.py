@@ -1,6 +1,6 @@
 """All-pairs search speed against (chunk_size, key_block), the trained c_maze
-state metric of a finished run, rounds one after another; graphs compared bitwise."""
-  python block_sweep.py WORKDIR C,KB ...
+state metric of a finished run, rounds one after another; graphs compared bitwise.
+  python block_sweep.py WORKDIR C,KB ..."""
 import sys, time, numpy as np
 from p2v_jax import pipeline, neighbors, metric_writer
 
