@@ -97,11 +97,11 @@ def embed_all(net: Network, params, obs: jax.Array,
   CPU backend runs convolutions inside a loop about 30x slower.
 
   `chunk_size` (default: 16 384 rows of flat inputs, 8 192 frames) bounds
-  a chunk; the rows are split into the fewest chunks of equal size, so each
-  chunk pads fewer rows than the device count (or `mesh_groups`) plus one
-  (10 000 nodes in two padded chunks of 8 192 embedded 64 % more rows
-  than needed). A row's bits do
-  not depend on the chunking.
+  a chunk. The rows are split into the fewest chunks of equal size, each
+  rounded up to a multiple of the device count (or `mesh_groups`), so
+  little is padded: 10 000 nodes in chunks of 8 192 padded whole would
+  embed 64 % more rows than needed. A row's bits do not depend on the
+  chunking.
   """
   n = obs.shape[0]
   if chunk_size is None:
