@@ -36,17 +36,10 @@ class Csr:
   @classmethod
   def from_graph(cls, graph: graph_lib.Graph) -> Csr:
     src, dst, cost = graph_lib.edge_list(graph)
-    n = graph.num_nodes
     # duplicates (same src, dst) keep their cheapest cost; scipy would sum
-    order = np.lexsort((cost, dst, src))
-    src, dst, cost = src[order], dst[order], cost[order]
-    first = np.ones(len(src), bool)
-    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
-    src, dst, cost = src[first], dst[first], cost[first]
-    indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
-    return cls(indptr=indptr, indices=dst.astype(np.int32),
-               cost=cost.astype(np.float64))
+    indptr, indices, cost = graph_lib.unique_edges(src, dst, cost,
+                                                   graph.num_nodes)
+    return cls(indptr=indptr, indices=indices, cost=cost.astype(np.float64))
 
   def to_scipy(self) -> scipy.sparse.csr_matrix:
     n = self.num_nodes

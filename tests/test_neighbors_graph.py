@@ -388,3 +388,25 @@ def test_stable_argsort_packs_or_falls_back():
     key[::3] = key[0]  # ties
     np.testing.assert_array_equal(graph_lib._stable_argsort(key),
                                   np.argsort(key, kind="stable"))
+
+
+def test_unique_edges_keeps_each_pairs_cheapest_edge():
+  rng = np.random.default_rng(3)
+  n = 9
+  src = np.sort(rng.integers(0, n, 200))  # many duplicate (src, dst) pairs
+  dst = rng.integers(0, n, 200).astype(np.int32)
+  weight = rng.uniform(0.1, 2.0, 200)
+  cheapest = {}
+  for s, d, w in zip(src.tolist(), dst.tolist(), weight.tolist()):
+    cheapest[(s, d)] = min(w, cheapest.get((s, d), np.inf))
+  indptr, indices, least = graph_lib.unique_edges(src, dst, weight, n)
+  got = {}
+  for s in range(n):
+    row = indices[indptr[s]:indptr[s + 1]]
+    assert np.all(np.diff(row) > 0)  # ascending, no pair twice
+    got.update({(s, int(d)): w for d, w in
+                zip(row, least[indptr[s]:indptr[s + 1]])})
+  assert got == cheapest
+  assert indices.dtype == np.int32 and indptr[-1] == len(cheapest)
+  empty = graph_lib.unique_edges(src[:0], dst[:0], weight[:0], n)
+  assert empty[0].tolist() == [0] * (n + 1) and len(empty[1]) == 0
