@@ -83,7 +83,8 @@ def test_results_json_records_provenance(smoke_run):
     assert isinstance(got["dirty"], bool)
     assert got["config"] == files.config_dict(config)
     assert got["config"]["family"] == "navigation"
-    assert {"jax", "flax", "mujoco"} <= set(got["versions"])
+    assert {"jax", "flax", "mujoco", "ogbench", "gymnasium"} <= set(
+        got["versions"])
     assert all(isinstance(v, str) for v in got["versions"].values())
   assert saved["domain"] == "open_room"  # the layout, as before
   assert files.provenance_differences(saved, config, saved["commit"]) == []
