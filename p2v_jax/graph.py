@@ -136,13 +136,13 @@ def unique_edges(src: np.ndarray, dst: np.ndarray, weight: np.ndarray,
   least weight: indptr int64 [N + 1], indices int32 [E'] (ascending within
   each row), weight [E'].
 
-  One stable argsort of the int64 key src * N + dst: a three-key
-  `np.lexsort` with the float weight took 0.3-1 s on a 10 000-node graph's
-  1.1 M edges, about ten times this, and every scipy search on the graph
-  pays it.
+  One stable argsort (`_stable_argsort`) of the int64 key src * N + dst: a
+  three-key `np.lexsort` with the float weight took 0.3-1 s on a
+  10 000-node graph's 1.1 M edges, about ten times this, and every scipy
+  search on the graph pays it.
   """
   key = src.astype(np.int64) * n + dst
-  order = np.argsort(key, kind="stable")
+  order = _stable_argsort(key)
   key, weight = key[order], weight[order]
   first = np.ones(len(key), bool)
   first[1:] = key[1:] != key[:-1]
