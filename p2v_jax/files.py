@@ -196,6 +196,28 @@ def package_versions() -> dict[str, str]:
   return out
 
 
+def npz_content_sha256(path: str | os.PathLike) -> str:
+  """sha256 (hex) of what an `.npz` holds: each member's name and its
+  uncompressed `.npy` bytes, members in name order, streamed in 1 MiB
+  blocks. Not the zip file's hash: a compressed and a plain save of the
+  same arrays (or two zlib builds compressing them) differ in their bytes
+  and hash the same here. Raises DataError naming a file that is not a
+  zip archive."""
+  import hashlib  # pylint: disable=import-outside-toplevel
+  from p2v_jax.data.dataset import DataError  # pylint: disable=import-outside-toplevel
+  digest = hashlib.sha256()
+  try:
+    with zipfile.ZipFile(path) as archive:
+      for name in sorted(archive.namelist()):
+        digest.update(name.encode() + b"\0")
+        with archive.open(name) as member:
+          for block in iter(lambda: member.read(1 << 20), b""):
+            digest.update(block)
+  except (zipfile.BadZipFile, OSError) as e:
+    raise DataError(f"{os.fspath(path)}: cannot hash as .npz ({e})") from e
+  return digest.hexdigest()
+
+
 def config_dict(config: Any) -> dict[str, Any]:
   """`config` (a ConfigDict or a mapping) as the plain dict its JSON reads
   back as: tuples become lists, so it compares equal to a stored copy."""

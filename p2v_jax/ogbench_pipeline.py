@@ -259,6 +259,7 @@ def train_and_evaluate(config: ml_collections.ConfigDict,
     results.update(files.provenance(config))
     results.update(
         dataset=dict(path=os.path.abspath(dataset_path(config)),
+                     sha256=files.npz_content_sha256(dataset_path(config)),
                      frames=len(trained.data.observations),
                      episodes=trained.data.num_episodes,
                      nodes=trained.nodes,

@@ -428,6 +428,8 @@ def _run_stages(config, workdir, make_dataset, stop_after, make_heldout,
                                              workdir, writer))
     log(f"[closed_loop] {results['closed_loop']}")
   results.update(files.provenance(config))  # commit, dirty, config, versions
+  results["dataset_sha256"] = files.npz_content_sha256(
+      config.data_path or os.path.join(workdir, "dataset.npz"))
   results.update(mesh_lib.describe(mesh))  # devices, processes
   if frames_file:  # memory-mapped frames: how much of them each process read
     stages = list(resident)

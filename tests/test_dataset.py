@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -319,3 +320,26 @@ def test_mapped_bytes_count_the_rows_touched(tmp_path):
   touched = files.mapped_bytes(path)
   assert 8 * 4096 <= touched < frames.nbytes  # not the whole file
   del mapped
+
+
+def test_content_hash_follows_the_arrays_not_the_zip(tmp_path):
+  """A plain and a compressed save of the same arrays (other bytes) hash
+  the same; one changed element does not."""
+  arrays = dict(obs=np.arange(12, dtype=np.float32).reshape(4, 3),
+                traj_id=np.zeros(4, np.int32))
+  np.savez(tmp_path / "a.npz", **arrays)
+  np.savez_compressed(tmp_path / "b.npz", **arrays)
+  assert (tmp_path / "a.npz").read_bytes() != (tmp_path / "b.npz").read_bytes()
+  digest = files.npz_content_sha256(tmp_path / "a.npz")
+  assert files.npz_content_sha256(tmp_path / "b.npz") == digest
+  assert re.fullmatch(r"[0-9a-f]{64}", digest)
+  arrays["obs"][2, 1] += 1
+  np.savez(tmp_path / "c.npz", **arrays)
+  assert files.npz_content_sha256(tmp_path / "c.npz") != digest
+
+
+def test_content_hash_of_a_file_that_is_not_an_npz(tmp_path):
+  path = tmp_path / "notes.npz"
+  path.write_text("not a zip")
+  with pytest.raises(DataError, match="notes.npz: cannot hash"):
+    files.npz_content_sha256(path)

@@ -22,6 +22,7 @@ import ogbench
 from experiments.configs import ogbench as ogbench_config
 from p2v_jax import agent as agent_lib
 from p2v_jax import controller as controller_lib
+from p2v_jax import files
 from p2v_jax import models
 from p2v_jax import pipeline
 from p2v_jax import plan2vec as p2v_lib
@@ -862,6 +863,7 @@ def test_experiments_run_smoke(medium10, tmp_path):
   assert 0.0 <= low <= results["success_rate"] <= high <= 1.0
   assert results["timings_s"]["total"] > 0
   assert results["dataset"]["episodes"] == 2
+  assert results["dataset"]["sha256"] == files.npz_content_sha256(path)
   assert results["dataset"]["frames"] == 2 * 1001
   # graph nodes: a cover of the node set (every 10th of 1 001 frames)
   assert 0 < results["dataset"]["nodes"] <= 2 * 101

@@ -87,6 +87,8 @@ def test_results_json_records_provenance(smoke_run):
         got["versions"])
     assert all(isinstance(v, str) for v in got["versions"].values())
   assert saved["domain"] == "open_room"  # the layout, as before
+  assert saved["dataset_sha256"] == files.npz_content_sha256(
+      os.path.join(folder, "dataset.npz"))
   assert files.provenance_differences(saved, config, saved["commit"]) == []
 
 
