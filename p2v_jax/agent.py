@@ -120,17 +120,24 @@ class Agent:
     """next_hop int32 [B, N] toward each goal node (see `next_hops`)."""
     return next_hops(self.graph, goal_nodes)
 
+  def goal_costs(self, goal_nodes: np.ndarray) -> jax.Array:
+    """float32 [B, N] d(Phi(n), Phi(goal node)) through the head, on the
+    device (`episode_goal_costs`)."""
+    return episode_goal_costs(self.node_emb, jnp.asarray(goal_nodes),
+                              distance=self.distance)
+
   def plan_costs(self, goal_nodes: np.ndarray) -> np.ndarray:
     """cost-to-go float32 [B, N] to each goal node (see `costs_to_go`)."""
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
           cost_to_go=None, homing=None, held=None, usable=None,
-          prev_node=None):
+          prev_node=None, goal_costs=None):
     """One step for B episodes; see `agent_step` (`usable` bool [B, N]:
     each episode's own nodes to localise on; None: `self.usable()`;
     `prev_node` int32 [B], -1 for none: the last step's nodes, for
-    `stay_margin`). Returns host arrays."""
+    `stay_margin`; `goal_costs` [B, N]: `self.goal_costs(goal_nodes)`,
+    None: computed in the step). Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
         self.phi_params, self.controller_params, self.graph, self.node_obs,
@@ -145,6 +152,8 @@ class Agent:
                                    jnp.asarray(held[1])),
         None if prev_node is None or self.stay_margin <= 0
         else jnp.asarray(prev_node, jnp.int32),
+        None if goal_costs is None or self.planner == "greedy"
+        else jnp.asarray(goal_costs),
         prefilter=self.prefilter, stay_margin=self.stay_margin, lookahead=self.lookahead,
         full_speed=self.full_speed, reach_score=self.reach_score,
         waypoint_score=self.waypoint_score,
@@ -258,6 +267,9 @@ class EpisodeDriver:
     self.held_waypoint = np.zeros_like(self.goal_obs)
     self.held_for = np.full(b, 1 << 30)  # no waypoint held yet
     self.node = np.full(b, -1, np.int32)  # last step's nodes (none yet)
+    # the goals stay put: their Phi costs are made once, not every step
+    self.goal_costs = (None if agent.planner == "greedy"
+                       else agent.goal_costs(self.goal_nodes))
     self._upload_plans()
 
   def _upload_plans(self) -> None:
@@ -275,7 +287,7 @@ class EpisodeDriver:
                 self.use_plan, self.cost_to_go,
                 self.homing if a.commit_to_goal else None, held,
                 self.plans.usable if a.prune_after > 0 else None,
-                self.node)
+                self.node, self.goal_costs)
     self.node = out["node"]
     self.homing |= out["reached"]
     self.held_waypoint = out["waypoint"]
@@ -364,19 +376,36 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 def off_plan_hop(planner: str, graph: Graph, node_emb: jax.Array,
                  node: jax.Array, goal_node: jax.Array, goal_emb: jax.Array,
-                 distance: heads.Distance, depth: int) -> jax.Array:
+                 distance: heads.Distance, depth: int,
+                 to_goal: jax.Array | None = None) -> jax.Array:
   """One agent's hop from `node` [] toward the goal by `planner`
   (HOP_PLANNERS): `greedy_hop`, or planners.py's lookahead / subgoal
-  choice on the goal's costs d(Phi(n), goal) of every node."""
+  choice on the goal's costs d(Phi(n), goal) of every node, `to_goal`
+  float32 [N] (None: computed here)."""
   if planner == "greedy":
     return greedy_hop(graph, node_emb, node, goal_emb, distance)
-  to_goal = heads.to_goal(distance, node_emb, goal_emb)
+  if to_goal is None:
+    to_goal = heads.to_goal(distance, node_emb, goal_emb)
   if planner == "lookahead":
     return planners_lib.lookahead_choice(graph, node_emb, node, goal_node,
                                          to_goal, distance=distance,
                                          depth=depth)
   return planners_lib.subgoal_step(graph, node_emb, node, goal_node, to_goal,
                                    distance=distance)
+
+
+def _goal_costs(node_emb: jax.Array, goal_nodes: jax.Array,
+                distance: heads.Distance) -> jax.Array:
+  """float32 [B, N]: d(Phi(n), Phi(goal node b)) of every node n."""
+  return planners_lib.goal_costs(node_emb, node_emb[goal_nodes], distance)
+
+
+@functools.partial(jax.jit, static_argnames="distance")
+def episode_goal_costs(node_emb: jax.Array, goal_nodes: jax.Array,
+                       distance: heads.Distance = heads.l2) -> jax.Array:
+  """node_emb [N, d], goal_nodes int32 [B] -> float32 [B, N]: what
+  `agent_step` reads as `goal_costs`, made once an episode."""
+  return _goal_costs(node_emb, goal_nodes, distance)
 
 
 @functools.partial(jax.jit, static_argnames=(
@@ -386,7 +415,8 @@ def off_plan_hop(planner: str, graph: Graph, node_emb: jax.Array,
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
-               homing=None, held=None, prev_node=None, *, prefilter: int,
+               homing=None, held=None, prev_node=None, goal_costs=None, *,
+               prefilter: int,
                lookahead: int, full_speed: bool = False, margin: float = 0.0,
                reach_score: float = 0.5, waypoint_score: float = 0.0,
                stay_margin: float = 0.0, planner: str = "greedy",
@@ -425,6 +455,10 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
       caller clears `hold` after `Agent.hold_steps` steps.
     prev_node: int32 [B] last step's nodes (-1: none), with `stay_margin`
       for localisation hysteresis (`localise_nodes`); None: off.
+    goal_costs: float32 [B, N] d(Phi(n), Phi(goal node)) of every node
+      (`episode_goal_costs`, made once an episode: the goal does not
+      move), read by the lookahead and subgoal planners; None: computed
+      in this step, once for all its hops.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
@@ -438,13 +472,18 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                         obs_emb, prefilter, cost_to_go, margin, prev_node,
                         stay_margin)
   goal_emb = node_emb[goal_nodes]
+  if planner != "greedy" and goal_costs is None:
+    goal_costs = _goal_costs(node_emb, goal_nodes, distance)
+  if goal_costs is not None and goal_costs.shape != tables.shape:
+    raise ValueError(f"agent_step expects goal_costs {tables.shape}, got "
+                     f"{goal_costs.shape}")
 
-  def one(start, goal, goal_e, table, plan):
+  def one(start, goal, goal_e, table, plan, to_goal):
     def hop(carry, _):
       w, reached = carry
       planned = table[w]
       greedy = off_plan_hop(planner, graph, node_emb, w, goal, goal_e,
-                            distance, planner_depth)
+                            distance, planner_depth, to_goal)
       nxt = jnp.where(plan & (planned >= 0), planned, greedy)
       reached = reached | (nxt == goal)
       return (nxt, reached), (nxt, reached)
@@ -452,8 +491,10 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                            length=lookahead)
     return path  # (nodes int32 [L], reached bool [L])
 
-  path, path_reached = jax.vmap(one)(node, goal_nodes, goal_emb, tables,
-                                     use_plan)  # [B, L] each
+  path, path_reached = jax.vmap(one, in_axes=(
+      0, 0, 0, 0, 0, None if goal_costs is None else 0))(
+          node, goal_nodes, goal_emb, tables, use_plan,
+          goal_costs)  # [B, L] each
   hops = jnp.full(obs.shape[0], lookahead - 1)
   if waypoint_score > 0:  # the furthest hop the metric scores within reach
     b, length = path.shape

@@ -318,3 +318,42 @@ def test_closed_loop_with_other_planners_and_heads(open_room_agent, planner,
       np.asarray(agent.graph.mask[5])].tolist())
   with pytest.raises(ValueError, match="agent.planner"):
     dataclasses.replace(agent, planner="dijkstra")
+
+
+@pytest.mark.parametrize("planner", ["lookahead", "subgoal"])
+@pytest.mark.parametrize("head", ["l2", "mrn", "iqe"])
+def test_goal_costs_made_once_an_episode_change_nothing(open_room_agent,
+                                                        planner, head):
+  """The episode's goal costs, handed in, give the same step bit for bit as
+  costs made inside the step; a wrong shape is one clear error."""
+  _, agent = open_room_agent
+  other = dataclasses.replace(agent, planner=planner,
+                              distance=heads.get(head))
+  rng = np.random.default_rng(0)
+  obs = rng.uniform(-0.2, 0.2, (4, 2)).astype(np.float32)
+  goal_nodes = np.array([70, 3, 40, 80], np.int32)
+  goal_obs = np.asarray(agent.node_obs)[goal_nodes]
+  tables = other.plan_tables(goal_nodes)
+  use_plan = np.zeros(4, bool)  # every hop is the planner's own
+  costs = other.goal_costs(goal_nodes)
+  assert costs.shape == (4, agent.node_emb.shape[0])
+  inside = other.act(obs, goal_obs, goal_nodes, tables, use_plan)
+  handed = other.act(obs, goal_obs, goal_nodes, tables, use_plan,
+                     goal_costs=costs)
+  assert inside.keys() == handed.keys()
+  for key in inside:
+    np.testing.assert_array_equal(np.asarray(handed[key]),
+                                  np.asarray(inside[key]), err_msg=key)
+  distance = heads.get(head)
+  to_goal = heads.to_goal(distance, agent.node_emb, agent.node_emb[70])
+  # (jitted against eager: equal to float32 rounding)
+  np.testing.assert_allclose(np.asarray(costs[0]), np.asarray(to_goal),
+                             rtol=1e-6)
+  for node in (5, 40):
+    args = (planner, agent.graph, agent.node_emb, jnp.asarray(node),
+            jnp.asarray(70), agent.node_emb[70], distance, 2)
+    assert int(agent_lib.off_plan_hop(*args)) == int(
+        agent_lib.off_plan_hop(*args, to_goal))
+  with pytest.raises(ValueError, match="goal_costs"):
+    other.act(obs, goal_obs, goal_nodes, tables, use_plan,
+              goal_costs=costs[:2])
