@@ -126,18 +126,31 @@ class Agent:
     return episode_goal_costs(self.node_emb, jnp.asarray(goal_nodes),
                               distance=self.distance)
 
+  def node_costs(self) -> jax.Array | None:
+    """float32 [N, N] d(Phi(v), Phi(w)) of every pair of nodes, for the
+    subgoal planner (`planners.node_cost_table`); None for the other
+    planners and past planners.NODE_COST_TABLE_MAX_NODES nodes (the
+    planner then reads the head at every hop)."""
+    n = self.node_emb.shape[0]
+    if (self.planner != "subgoal"
+        or n > planners_lib.NODE_COST_TABLE_MAX_NODES):
+      return None
+    return planners_lib.node_cost_table(jnp.asarray(self.node_emb),
+                                        self.distance)
+
   def plan_costs(self, goal_nodes: np.ndarray) -> np.ndarray:
     """cost-to-go float32 [B, N] to each goal node (see `costs_to_go`)."""
     return costs_to_go(self.graph, goal_nodes)
 
   def act(self, obs, goal_obs, goal_nodes, tables, use_plan,
           cost_to_go=None, homing=None, held=None, usable=None,
-          prev_node=None, goal_costs=None):
+          prev_node=None, goal_costs=None, node_costs=None):
     """One step for B episodes; see `agent_step` (`usable` bool [B, N]:
     each episode's own nodes to localise on; None: `self.usable()`;
     `prev_node` int32 [B], -1 for none: the last step's nodes, for
     `stay_margin`; `goal_costs` [B, N]: `self.goal_costs(goal_nodes)`,
-    None: computed in the step). Returns host arrays."""
+    None: computed in the step; `node_costs` [N, N]: `self.node_costs()`,
+    None: the head at every hop). Returns host arrays."""
     out = agent_step(
         self.metric, self.phi_net, self.controller_net, self.lm_params,
         self.phi_params, self.controller_params, self.graph, self.node_obs,
@@ -154,6 +167,8 @@ class Agent:
         else jnp.asarray(prev_node, jnp.int32),
         None if goal_costs is None or self.planner == "greedy"
         else jnp.asarray(goal_costs),
+        None if node_costs is None or self.planner != "subgoal"
+        else jnp.asarray(node_costs),
         prefilter=self.prefilter, stay_margin=self.stay_margin, lookahead=self.lookahead,
         full_speed=self.full_speed, reach_score=self.reach_score,
         waypoint_score=self.waypoint_score,
@@ -270,6 +285,7 @@ class EpisodeDriver:
     # the goals stay put: their Phi costs are made once, not every step
     self.goal_costs = (None if agent.planner == "greedy"
                        else agent.goal_costs(self.goal_nodes))
+    self.node_costs = agent.node_costs()  # Phi is fixed: once a driver
     self._upload_plans()
 
   def _upload_plans(self) -> None:
@@ -287,7 +303,7 @@ class EpisodeDriver:
                 self.use_plan, self.cost_to_go,
                 self.homing if a.commit_to_goal else None, held,
                 self.plans.usable if a.prune_after > 0 else None,
-                self.node, self.goal_costs)
+                self.node, self.goal_costs, self.node_costs)
     self.node = out["node"]
     self.homing |= out["reached"]
     self.held_waypoint = out["waypoint"]
@@ -377,11 +393,14 @@ def greedy_hop(graph: Graph, node_emb: jax.Array, node: jax.Array,
 def off_plan_hop(planner: str, graph: Graph, node_emb: jax.Array,
                  node: jax.Array, goal_node: jax.Array, goal_emb: jax.Array,
                  distance: heads.Distance, depth: int,
-                 to_goal: jax.Array | None = None) -> jax.Array:
+                 to_goal: jax.Array | None = None,
+                 node_costs: jax.Array | None = None) -> jax.Array:
   """One agent's hop from `node` [] toward the goal by `planner`
   (HOP_PLANNERS): `greedy_hop`, or planners.py's lookahead / subgoal
   choice on the goal's costs d(Phi(n), goal) of every node, `to_goal`
-  float32 [N] (None: computed here)."""
+  float32 [N] (None: computed here); the subgoal planner reads
+  d(Phi(node), Phi(w)) from `node_costs` [N, N] when given
+  (`planners.node_cost_table`)."""
   if planner == "greedy":
     return greedy_hop(graph, node_emb, node, goal_emb, distance)
   if to_goal is None:
@@ -391,7 +410,7 @@ def off_plan_hop(planner: str, graph: Graph, node_emb: jax.Array,
                                          to_goal, distance=distance,
                                          depth=depth)
   return planners_lib.subgoal_step(graph, node_emb, node, goal_node, to_goal,
-                                   distance=distance)
+                                   distance=distance, node_costs=node_costs)
 
 
 def _goal_costs(node_emb: jax.Array, goal_nodes: jax.Array,
@@ -415,7 +434,8 @@ def episode_goal_costs(node_emb: jax.Array, goal_nodes: jax.Array,
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,
-               homing=None, held=None, prev_node=None, goal_costs=None, *,
+               homing=None, held=None, prev_node=None, goal_costs=None,
+               node_costs=None, *,
                prefilter: int,
                lookahead: int, full_speed: bool = False, margin: float = 0.0,
                reach_score: float = 0.5, waypoint_score: float = 0.0,
@@ -459,6 +479,9 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
       (`episode_goal_costs`, made once an episode: the goal does not
       move), read by the lookahead and subgoal planners; None: computed
       in this step, once for all its hops.
+    node_costs: float32 [N, N] d(Phi(v), Phi(w)) of every pair of nodes
+      (`planners.node_cost_table`), read by the subgoal planner; None:
+      through the head at every hop.
 
   Returns:
     dict: action [B, A]; node int32 [B] (where the agent localised);
@@ -477,13 +500,17 @@ def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
   if goal_costs is not None and goal_costs.shape != tables.shape:
     raise ValueError(f"agent_step expects goal_costs {tables.shape}, got "
                      f"{goal_costs.shape}")
+  n = node_emb.shape[0]
+  if node_costs is not None and node_costs.shape != (n, n):
+    raise ValueError(f"agent_step expects node_costs {(n, n)}, got "
+                     f"{node_costs.shape}")
 
   def one(start, goal, goal_e, table, plan, to_goal):
     def hop(carry, _):
       w, reached = carry
       planned = table[w]
       greedy = off_plan_hop(planner, graph, node_emb, w, goal, goal_e,
-                            distance, planner_depth, to_goal)
+                            distance, planner_depth, to_goal, node_costs)
       nxt = jnp.where(plan & (planned >= 0), planned, greedy)
       reached = reached | (nxt == goal)
       return (nxt, reached), (nxt, reached)

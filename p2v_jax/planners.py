@@ -113,8 +113,8 @@ def lookahead_choice(graph: Graph, node_emb: jax.Array, node: jax.Array,
 
 def subgoal_choice(x_emb: jax.Array, goal_emb: jax.Array,
                    node_emb: jax.Array, distance: heads.Distance,
-                   exclude: jax.Array, to_goal: jax.Array | None = None
-                   ) -> jax.Array:
+                   exclude: jax.Array, to_goal: jax.Array | None = None,
+                   from_x: jax.Array | None = None) -> jax.Array:
   """The node that best splits the cost from x to the goal.
 
   Args:
@@ -124,6 +124,8 @@ def subgoal_choice(x_emb: jax.Array, goal_emb: jax.Array,
     distance: the head.
     exclude: bool [N] nodes that may not be chosen (the current node).
     to_goal: float [N] d(Phi(w), goal) if already computed (`goal_costs`).
+    from_x: float [N] d(x, Phi(w)) if already computed (a row of
+      `node_cost_table` when x is a node).
 
   Returns:
     [] int32 argmin over w of max(d(x, Phi(w)), d(Phi(w), goal)), the
@@ -137,28 +139,54 @@ def subgoal_choice(x_emb: jax.Array, goal_emb: jax.Array,
                      f"{goal_emb.shape}, {node_emb.shape}, {exclude.shape}")
   if to_goal is None:
     to_goal = heads.to_goal(distance, node_emb, goal_emb)
-  split = jnp.maximum(heads.from_source(distance, x_emb, node_emb), to_goal)
+  if from_x is None:
+    from_x = heads.from_source(distance, x_emb, node_emb)
+  split = jnp.maximum(from_x, to_goal)
   return jnp.argmin(jnp.where(exclude, jnp.inf, split)).astype(jnp.int32)
 
 
 def subgoal_step(graph: Graph, node_emb: jax.Array, node: jax.Array,
                  goal_node: jax.Array, to_goal: jax.Array, *,
-                 distance: heads.Distance) -> jax.Array:
+                 distance: heads.Distance,
+                 node_costs: jax.Array | None = None) -> jax.Array:
   """One subgoal step: a greedy step toward `subgoal_choice`'s node w.
 
   Args and returns as `greedy_choice`; the step goes straight to the goal
   node when it is a valid neighbour, and w is never the current node.
+  `node_costs` float [N, N] (`node_cost_table`), if given, supplies
+  d(Phi(node), Phi(w)) as its row `node` instead of the head.
   """
   _check_choice(node_emb, node, goal_node, to_goal, "subgoal_step")
   exclude = jnp.arange(node_emb.shape[0]) == node
   x_emb = node_emb[node]  # (goal_emb is unread when to_goal is given)
-  w = subgoal_choice(x_emb, x_emb, node_emb, distance, exclude, to_goal)
+  from_x = None if node_costs is None else node_costs[node]
+  w = subgoal_choice(x_emb, x_emb, node_emb, distance, exclude, to_goal,
+                     from_x)
   cand, mask = graph.idx[node], graph.mask[node]
   toward_w = greedy_step(cand, mask,
                          heads.to_goal(distance, node_emb[cand], node_emb[w]))
   goal_adjacent = jnp.any(mask & (cand == goal_node))
   nxt = jnp.where(goal_adjacent, goal_node, toward_w)
   return jnp.where(node == goal_node, node, nxt)
+
+
+# The most nodes `node_cost_table` is made for: N^2 float32 costs, 256 MiB.
+NODE_COST_TABLE_MAX_NODES = 8192
+
+
+@functools.partial(jax.jit, static_argnames=("distance", "rows_per_block"))
+def node_cost_table(node_emb: jax.Array, distance: heads.Distance,
+                    rows_per_block: int = 32) -> jax.Array:
+  """d(Phi(v), Phi(w)) of every pair of nodes: [N, d] -> float32 [N, N]
+  (row v, column w), `rows_per_block` rows at a time so a head's
+  per-pair intermediates stay O(rows_per_block N). Made once for a fixed
+  Phi, it turns the subgoal planner's d(x, w) over every node into a row
+  lookup; callers keep N <= NODE_COST_TABLE_MAX_NODES."""
+  if node_emb.ndim != 2:
+    raise ValueError(f"node_cost_table expects node_emb [N, d], got "
+                     f"{node_emb.shape}")
+  return jax.lax.map(lambda v: heads.from_source(distance, v, node_emb),
+                     node_emb, batch_size=rows_per_block)
 
 
 def goal_costs(node_emb: jax.Array, goal_emb: jax.Array,

@@ -357,3 +357,45 @@ def test_goal_costs_made_once_an_episode_change_nothing(open_room_agent,
   with pytest.raises(ValueError, match="goal_costs"):
     other.act(obs, goal_obs, goal_nodes, tables, use_plan,
               goal_costs=costs[:2])
+
+
+@pytest.mark.parametrize("head", ["l2", "mrn", "iqe"])
+def test_subgoal_reads_the_node_cost_table(open_room_agent, head):
+  """The subgoal planner's d(node, w) read from `node_cost_table` gives the
+  step the head gives; the table is the head on every pair, made only for
+  the subgoal planner, and a wrong shape is one clear error."""
+  _, agent = open_room_agent
+  distance = heads.get(head)
+  other = dataclasses.replace(agent, planner="subgoal", distance=distance)
+  table = other.node_costs()
+  n = agent.node_emb.shape[0]
+  assert table.shape == (n, n)
+  for v in (0, 17, n - 1):  # n = 81 is not a multiple of the row block
+    np.testing.assert_allclose(
+        np.asarray(table[v]),
+        np.asarray(heads.from_source(distance, agent.node_emb[v],
+                                     agent.node_emb)), rtol=1e-6, atol=1e-7)
+  assert np.allclose(np.diag(np.asarray(table)), 0.0, atol=1e-6)
+  assert dataclasses.replace(other, planner="lookahead").node_costs() is None
+  rng = np.random.default_rng(1)
+  obs = rng.uniform(-0.2, 0.2, (4, 2)).astype(np.float32)
+  goal_nodes = np.array([70, 3, 40, 80], np.int32)
+  goal_obs = np.asarray(agent.node_obs)[goal_nodes]
+  tables = other.plan_tables(goal_nodes)
+  use_plan = np.zeros(4, bool)
+  costs = other.goal_costs(goal_nodes)
+  by_head = other.act(obs, goal_obs, goal_nodes, tables, use_plan,
+                      goal_costs=costs)
+  by_table = other.act(obs, goal_obs, goal_nodes, tables, use_plan,
+                       goal_costs=costs, node_costs=table)
+  for key in ("node", "waypoint", "action", "reached"):
+    np.testing.assert_array_equal(np.asarray(by_table[key]),
+                                  np.asarray(by_head[key]), err_msg=key)
+  for node in range(0, n, 7):
+    args = ("subgoal", agent.graph, agent.node_emb, jnp.asarray(node),
+            jnp.asarray(70), agent.node_emb[70], distance, 2, costs[0])
+    assert int(agent_lib.off_plan_hop(*args)) == int(
+        agent_lib.off_plan_hop(*args, table))
+  with pytest.raises(ValueError, match="node_costs"):
+    other.act(obs, goal_obs, goal_nodes, tables, use_plan,
+              node_costs=table[:10])

@@ -2,7 +2,8 @@
 200 lockstep steps of B = 100 episodes on a synthetic teleport-sized
 agent (3 970 nodes of 4-D states, 16 neighbours each, latent 64, the
 OGBench config's nets with fresh weights), per planner and head, written
-to OUT.npz with the median step time.
+to OUT.npz with the median step time and the driver's setup time (the
+per-episode tables it makes before the first step).
 
   python docs/results/issue14/goal_costs/ab.py OUT.npz   # from a tree's root
   python docs/results/issue14/goal_costs/ab.py --compare A.npz B.npz
@@ -15,6 +16,7 @@ import numpy as np
 
 
 def run(out_path):
+  import jax
   import jax.numpy as jnp
   from experiments.configs import ogbench as ogbench_configs
   from p2v_jax import agent as agent_lib
@@ -55,7 +57,11 @@ def run(out_path):
           graph=graph, node_obs=jnp.asarray(node_obs), node_emb=node_emb,
           prefilter=128, lookahead=2, planner=planner,
           distance=heads.get(head, 8))
+      t0 = time.perf_counter()
       driver = agent_lib.EpisodeDriver(agent, goal_obs, np.zeros(b, bool))
+      jax.block_until_ready((getattr(driver, "goal_costs", None),
+                             getattr(driver, "node_costs", None)))
+      setup = time.perf_counter() - t0
       times, rows = [], []
       for s in range(steps):
         t0 = time.perf_counter()
@@ -67,19 +73,24 @@ def run(out_path):
       name = f"{head}_{planner}"
       out[name] = np.stack(rows)
       out[name + "_seconds"] = np.asarray(np.median(times[5:]))
+      out[name + "_setup_seconds"] = np.asarray(setup)
       print(f"{name}: median step {1e3 * np.median(times[5:]):.2f} ms "
-            f"(first {times[0]:.2f} s)", flush=True)
+            f"(first {times[0]:.2f} s; driver setup {setup:.2f} s)",
+            flush=True)
   np.savez(out_path, **out)
 
 
 def compare(a_path, b_path):
   a, b = np.load(a_path), np.load(b_path)
-  for name in sorted(k for k in a.files if not k.endswith("_seconds")):
+  for name in sorted(k for k in a.files if not k.endswith("seconds")):
     same = np.array_equal(a[name], b[name])
     ratio = float(b[name + "_seconds"] / a[name + "_seconds"])
     print(f"{name}: outputs {'identical' if same else 'DIFFER'}; "
           f"step {1e3 * a[name + '_seconds']:.2f} -> "
           f"{1e3 * b[name + '_seconds']:.2f} ms ({ratio:.2f}x)")
+    if name + "_setup_seconds" in b.files:
+      print(f"  {name}: driver setup {float(b[name + '_setup_seconds']):.2f}"
+            " s in the second tree")
 
 
 if __name__ == "__main__":
