@@ -238,11 +238,13 @@ def lookahead_walks(graph: Graph, node_emb: jax.Array, starts: jax.Array,
 @functools.partial(jax.jit, static_argnames=("distance", "horizon"))
 def subgoal_walks(graph: Graph, node_emb: jax.Array, starts: jax.Array,
                   goal_nodes: jax.Array, goal_emb: jax.Array, *,
-                  distance: heads.Distance, horizon: int) -> jax.Array:
+                  distance: heads.Distance, horizon: int,
+                  node_costs: jax.Array | None = None) -> jax.Array:
   """Subgoal walks (`subgoal_step`), arguments as `greedy_walks`; O(P N)
-  head evaluations per step."""
+  head evaluations per step, or O(P N) lookups in `node_costs` float
+  [N, N] (`node_cost_table`) when given."""
   choose = functools.partial(subgoal_step, graph, node_emb,
-                             distance=distance)
+                             distance=distance, node_costs=node_costs)
   return _scan_walks(choose, starts, goal_nodes,
                      goal_costs(node_emb, goal_emb, distance), horizon)
 
@@ -342,7 +344,12 @@ def plan_walks(planner: str, graph: Graph, node_emb, starts, goals, *,
   if planner == "greedy":
     walks = greedy_walks(*args, distance=distance, horizon=horizon)
   elif planner == "subgoal":
-    walks = subgoal_walks(*args, distance=distance, horizon=horizon)
+    # the table costs N^2 head calls once; the walks call it P N a step
+    table = (node_cost_table(node_emb, distance)
+             if n <= NODE_COST_TABLE_MAX_NODES and len(starts) * horizon >= n
+             else None)
+    walks = subgoal_walks(*args, distance=distance, horizon=horizon,
+                          node_costs=table)
   else:
     if lookahead < 1:
       raise ValueError(f"lookahead must be >= 1, got {lookahead}")

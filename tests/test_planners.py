@@ -308,3 +308,30 @@ def test_second_call_compiles_nothing(compile_log, planner, walk_fn):
                         horizon=5)
   assert names == []
   assert walk_fn._cache_size() == size
+
+
+@pytest.mark.parametrize("head", ["l2", "mrn", "iqe"])
+def test_subgoal_walks_read_the_node_cost_table(head):
+  """Walks that read d(node, w) from `node_cost_table` are the walks that
+  read the head; the table is the head on every pair."""
+  graph = random_graph(40, 4, seed=9)
+  rng = np.random.default_rng(10)
+  emb = jnp.asarray(rng.normal(size=(40, 16)), jnp.float32)
+  starts = jnp.asarray(rng.integers(0, 40, 12), jnp.int32)
+  goals = jnp.asarray(rng.integers(0, 40, 12), jnp.int32)
+  distance = heads.get(head)
+  table = planners.node_cost_table(emb, distance, rows_per_block=7)
+  brute = np.array([[float(distance(emb[v], emb[w])) for w in range(40)]
+                    for v in range(40)])
+  np.testing.assert_allclose(np.asarray(table), brute, rtol=1e-5, atol=1e-6)
+  args = (graph, emb, starts, goals, emb[goals])
+  by_head = planners.subgoal_walks(*args, distance=distance, horizon=8)
+  by_table = planners.subgoal_walks(*args, distance=distance, horizon=8,
+                                    node_costs=table)
+  np.testing.assert_array_equal(np.asarray(by_table), np.asarray(by_head))
+  # plan_walks makes the table itself here (12 walks x 8 steps >= 40 nodes)
+  np.testing.assert_array_equal(
+      planners.plan_walks("subgoal", graph, emb, starts, goals,
+                          distance=distance, horizon=8), np.asarray(by_head))
+  with pytest.raises(ValueError, match="node_cost_table"):
+    planners.node_cost_table(emb[0], distance)
