@@ -196,13 +196,37 @@ def package_versions() -> dict[str, str]:
   return out
 
 
+# A generator's own timings, which it writes into a dataset's `meta` beside
+# what the data is (data_gen.navigation, data_gen.rope): they change with
+# the machine's load on every generation of the same arrays, so the content
+# hash leaves them out.
+MEASURED_META_KEYS = frozenset({"physics_s", "physics_steps_per_s",
+                                "render_s", "render_fps", "render_setup_s"})
+
+
+def _meta_digest_bytes(member: IO[bytes]) -> bytes | None:
+  """A JSON `meta` member as canonical bytes without MEASURED_META_KEYS;
+  None if it is no JSON object (then its raw bytes are hashed)."""
+  try:
+    value = np.lib.format.read_array(member, allow_pickle=False)
+    meta = json.loads(str(value[()]))
+  except (ValueError, TypeError):
+    return None
+  if not isinstance(meta, dict):
+    return None
+  kept = {k: v for k, v in meta.items() if k not in MEASURED_META_KEYS}
+  return json.dumps(kept, sort_keys=True).encode()
+
+
 def npz_content_sha256(path: str | os.PathLike) -> str:
   """sha256 (hex) of what an `.npz` holds: each member's name and its
   uncompressed `.npy` bytes, members in name order, streamed in 1 MiB
   blocks. Not the zip file's hash: a compressed and a plain save of the
   same arrays (or two zlib builds compressing them) differ in their bytes
-  and hash the same here. Raises DataError naming a file that is not a
-  zip archive."""
+  and hash the same here. A JSON `meta` member is hashed as its canonical
+  JSON without the generator's timings (MEASURED_META_KEYS), so two
+  generations of the same arrays hash the same. Raises DataError naming
+  a file that is not a zip archive."""
   import hashlib  # pylint: disable=import-outside-toplevel
   from p2v_jax.data.dataset import DataError  # pylint: disable=import-outside-toplevel
   digest = hashlib.sha256()
@@ -210,6 +234,12 @@ def npz_content_sha256(path: str | os.PathLike) -> str:
     with zipfile.ZipFile(path) as archive:
       for name in sorted(archive.namelist()):
         digest.update(name.encode() + b"\0")
+        if name == "meta.npy":
+          with archive.open(name) as member:
+            canonical = _meta_digest_bytes(member)
+          if canonical is not None:
+            digest.update(canonical)
+            continue
         with archive.open(name) as member:
           for block in iter(lambda: member.read(1 << 20), b""):
             digest.update(block)

@@ -338,6 +338,31 @@ def test_content_hash_follows_the_arrays_not_the_zip(tmp_path):
   assert files.npz_content_sha256(tmp_path / "c.npz") != digest
 
 
+def test_content_hash_leaves_out_the_generators_timings(tmp_path):
+  """Two generations of the same arrays write different timings into
+  `meta`: they hash the same; a changed content key of `meta` does not;
+  a `meta` that is no JSON object is hashed as its bytes."""
+  obs = np.arange(6, dtype=np.uint8).reshape(2, 3)
+
+  def save(name, **meta):
+    files.savez(tmp_path / name, obs=obs, meta=np.asarray(json.dumps(meta)))
+    return files.npz_content_sha256(tmp_path / name)
+
+  first = save("a.npz", seed=0, camera="top", render_s=79.5, render_fps=177.0,
+               physics_s=172.2, physics_steps_per_s=2096.0,
+               render_setup_s=0.98)
+  again = save("b.npz", render_fps=1616.1, camera="top", seed=0,
+               render_s=8.7, physics_s=32.2, physics_steps_per_s=11193.0,
+               render_setup_s=0.17)
+  assert again == first
+  assert save("c.npz", seed=1, camera="top", render_s=79.5) != first
+  assert save("d.npz", seed=0, camera="top") == first  # timings absent
+  files.savez(tmp_path / "e.npz", obs=obs, meta=np.asarray("not json"))
+  files.savez(tmp_path / "f.npz", obs=obs, meta=np.asarray("not jsoN"))
+  assert (files.npz_content_sha256(tmp_path / "e.npz")
+          != files.npz_content_sha256(tmp_path / "f.npz"))
+
+
 def test_content_hash_of_a_file_that_is_not_an_npz(tmp_path):
   path = tmp_path / "notes.npz"
   path.write_text("not a zip")
