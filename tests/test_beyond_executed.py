@@ -89,6 +89,8 @@ def test_executed_column_shares_its_base_and_resumes(tmp_path):
     results = beyond.files.read_json(str(run / "results.json"))
     assert set(results["planners"]) == {"greedy", "astar"}
     assert results["planners"]["greedy"]["planner_fraction"] == 0.0
+    assert results["dataset"]["sha256"] == beyond.files.npz_content_sha256(
+        data_dir / f"{NAME}.npz")
   results = seed_dir / "mrn-value_iteration" / "results.json"
   stamp = results.stat().st_mtime_ns
   again = beyond.run_beyond(sweep, str(work), beyond_main.get_config,

@@ -93,7 +93,8 @@ def run_combination(config, base: str, run_dir: str,
   """One Phi (config.plan2vec's head and objective) on the base's graph,
   every planner executed on OGBench's tasks; RUN_DIR/results.json with
   the keys `beyond.rows_of` reads ("config", "planners", "head",
-  "timings_s")."""
+  "timings_s"), and `dataset` (path, sha256: `files.npz_content_sha256`,
+  as the OGBench pipeline's results.json)."""
   unknown = [p for p in planners if p not in PLANNER_SETTINGS]
   if unknown:
     raise ValueError(f"planners {unknown}: the executed columns know "
@@ -119,7 +120,10 @@ def run_combination(config, base: str, run_dir: str,
     diagnostics = heads.diagnostics(agent.distance,
                                     np.asarray(agent.node_emb),
                                     seed=config.seed)
+    path = ogbench_pipeline.dataset_path(config)
     return dict(files.provenance(config), planners=scores,
+                dataset=dict(path=os.path.abspath(path),
+                             sha256=files.npz_content_sha256(path)),
                 head=dict(name=config.plan2vec.head, **diagnostics),
                 timings_s=timings, nodes=trained.nodes,
                 graph=trained.graph_stats)
