@@ -399,3 +399,12 @@ def test_subgoal_reads_the_node_cost_table(open_room_agent, head):
   with pytest.raises(ValueError, match="node_costs"):
     other.act(obs, goal_obs, goal_nodes, tables, use_plan,
               node_costs=table[:10])
+
+
+def test_no_node_cost_table_past_the_cap(open_room_agent, monkeypatch):
+  _, agent = open_room_agent
+  other = dataclasses.replace(agent, planner="subgoal")
+  assert other.node_costs() is not None
+  monkeypatch.setattr(planners, "NODE_COST_TABLE_MAX_NODES",
+                      agent.node_emb.shape[0] - 1)
+  assert other.node_costs() is None

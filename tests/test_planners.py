@@ -335,3 +335,25 @@ def test_subgoal_walks_read_the_node_cost_table(head):
                           distance=distance, horizon=8), np.asarray(by_head))
   with pytest.raises(ValueError, match="node_cost_table"):
     planners.node_cost_table(emb[0], distance)
+
+
+def test_subgoal_walks_make_the_table_only_where_it_pays(monkeypatch):
+  """plan_walks builds the node table only for N <= the cap and P x horizon
+  >= N; the walks are the same either way."""
+  graph = random_graph(40, 4, seed=11)
+  emb = np.random.default_rng(12).normal(size=(40, 8)).astype(np.float32)
+  built = []
+  real = planners.node_cost_table
+  monkeypatch.setattr(planners, "node_cost_table",
+                      lambda *a, **k: built.append(1) or real(*a, **k))
+  walk = lambda p, horizon: planners.plan_walks(
+      "subgoal", graph, emb, np.arange(p), np.arange(p)[::-1].copy(),
+      distance=L2, horizon=horizon)
+  few = walk(4, 5)  # 20 steps < 40 nodes: no table
+  assert not built
+  many = walk(4, 10)  # 40 steps: the table
+  assert len(built) == 1
+  np.testing.assert_array_equal(many[:, :6], few)
+  monkeypatch.setattr(planners, "NODE_COST_TABLE_MAX_NODES", 39)
+  np.testing.assert_array_equal(walk(4, 10), many)  # past the cap: the head
+  assert len(built) == 1
