@@ -23,6 +23,10 @@ from p2v_jax import distributed
 from p2v_jax import mesh as mesh_lib
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
+# Default all-pairs tiling: query rows per chunk, keys per block (any: same bits)
+CHUNK_SIZE = 128
+KEY_BLOCK = 256
+
 
 def encode_all(metric: LocalMetric, params, obs: np.ndarray,
                chunk_size: int = 4096, mesh=None) -> Any:
@@ -151,8 +155,8 @@ def _nearest_chunk(metric: LocalMetric, params, query: Any, keys: Any,
 
 
 def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
-                  node_obs: np.ndarray, chunk_size: int = 128,
-                  key_block: int = 256) -> tuple[np.ndarray, np.ndarray]:
+                  node_obs: np.ndarray, chunk_size: int = CHUNK_SIZE,
+                  key_block: int = KEY_BLOCK) -> tuple[np.ndarray, np.ndarray]:
   """For each query observation, the node its local metric scores closest.
 
   Returns:
@@ -193,10 +197,8 @@ def search_chunk(metric: LocalMetric, params, features: tuple[Any, Any],
     query_idx: int32 [C] rows to search; forced: int32 [C, F] (see
       `select_neighbors`, as are the band arguments).
 
-  Keys are scored in blocks of `key_block` inside `lax.map`, so each block's
-  [C, key_block, hidden] activations stay in cache (about 2.5x faster on CPU
-  than one [C, N, hidden] pass). One compile per (metric, K, band, block)
-  and shapes, so repeated searches reuse it.
+  Keys are scored in blocks of `key_block` (`block_scores`). One compile
+  per (metric, K, band, block) and shapes; repeated searches reuse it.
 
   Returns:
     idx int32 [C, K], score float32 [C, K], valid bool [C, K].
@@ -224,10 +226,10 @@ def make_chunk_search(metric: LocalMetric, num_neighbors: int, radius: float,
 def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
                      forced: np.ndarray, *, num_neighbors: int, radius: float,
                      min_score: float = -np.inf, min_neighbors: int = 0,
-                     fallback_radius: float = -np.inf, chunk_size: int = 128,
-                     key_block: int = 256,
-                     progress: bool = False,
-                     mesh=None) -> dict[str, np.ndarray]:
+                     fallback_radius: float = -np.inf,
+                     chunk_size: int = CHUNK_SIZE, key_block: int = KEY_BLOCK,
+                     progress: bool = False, mesh=None
+                     ) -> dict[str, np.ndarray]:
   """All-pairs neighbour search over the dataset.
 
   Args:
@@ -245,8 +247,7 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   n = len(obs)
   k = min(num_neighbors, n - 1)
   start = time.perf_counter()
-  features = encode_all(metric, params, obs)
-  query_features, key_features = features
+  query_features, key_features = encode_all(metric, params, obs)
   key_features, key_valid = pad_keys(key_features, key_block)
   features = (query_features, key_features)
   if mesh is not None:

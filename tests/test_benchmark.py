@@ -87,6 +87,9 @@ def test_required_fields(entries):
   assert {"pairs_per_s", "achieved_gflops", "compile_s",
           "fraction_of_matmul"} <= set(allpairs)
   assert 0 < allpairs["fraction_of_matmul"] < 2
+  assert allpairs["head_layers_gflops"] > 0
+  assert allpairs["fraction_of_head_layers"] == pytest.approx(
+      allpairs["achieved_gflops"] / allpairs["head_layers_gflops"])
   assert allpairs["pairs_per_s"] == pytest.approx(
       SMOKE_N**2 / allpairs["steady_s"])
   assert allpairs["achieved_gflops"] == pytest.approx(
@@ -99,6 +102,22 @@ def test_required_fields(entries):
   assert greedy["greedy_speedup_vs_dijkstra"] == pytest.approx(
       e["dijkstra_query_scipy"]["seconds_per_query"]
       / greedy["seconds_per_query"])
+
+
+def test_head_layers_gflops_runs_the_metric_layers():
+  from p2v_jax import local_metric as lm
+  from p2v_jax import nets
+  net, params = nets.init_network(
+      lambda rngs: nets.StatePairMetric(2, np.zeros((1, 2)), np.ones((1, 2)),
+                                        embed=8, hidden=(16, 16),
+                                        rngs=rngs), 0)
+  rate = stage_timings.head_layers_gflops(lm.LocalMetric(net), params,
+                                          rows=512, repeats=2)
+  assert math.isfinite(rate) and rate > 0
+  conv, conv_params = nets.init_network(
+      lambda rngs: nets.SiameseMetric(latent=4, rngs=rngs), 0)
+  with pytest.raises(TypeError, match="SiameseMetric"):
+    stage_timings.head_layers_gflops(lm.LocalMetric(conv), conv_params, 8, 1)
 
 
 @pytest.mark.slow

@@ -204,6 +204,28 @@ def timed_search(ctx: Context) -> tuple[float, float, float]:
   return first, steady, compile_s
 
 
+def head_layers_gflops(metric: lm.LocalMetric, params, rows: int,
+                       repeats: int, seed: int = 0) -> float:
+  """GFLOP/s of the state metric's own dense layers on a ready [rows, H]
+  input: the ceiling of its layer shapes, without pairing or top-k.
+
+  `rows` is one key block of one query chunk (C x key_block), the matmul
+  shape the all-pairs search runs; the trained weights, random ReLU inputs.
+  """
+  model = metric.net.bind(params)
+  if not isinstance(model, nets.StatePairMetric):
+    raise TypeError(f"head_layers_gflops: the state metric's dense head is "
+                     f"timed, got {type(model).__name__}")
+  head = model.head
+  width = int(head.layers[0].in_features)
+  inputs = jax.nn.relu(jax.random.normal(jax.random.key(seed), (rows, width)))
+  graphdef, state = nnx.split(head)
+  fn = jax.jit(lambda st, x: nnx.merge(graphdef, st)(x))
+  _, steady, _, _ = time_calls(lambda: fn(state, inputs), repeats)
+  flops = rows * sum(_linear_flops(layer) for layer in head.layers)
+  return flops / steady / 1e9
+
+
 def bench_allpairs(ctx: Context) -> Entry:
   """Times `neighbors.search_neighbors` over all n points and keeps the graph.
 
@@ -216,10 +238,15 @@ def bench_allpairs(ctx: Context) -> Entry:
   pair_flops = ctx.metric.pair_flops(ctx.metric_params)
   pairs_per_s = n * n / steady
   summary = graph_lib.summary(ctx.graph, ds.traj_id)
+  achieved = pairs_per_s * pair_flops / 1e9
+  layers = head_layers_gflops(
+      ctx.metric, ctx.metric_params,
+      neighbors.CHUNK_SIZE * neighbors.KEY_BLOCK, s.matmul_min_repeats)
   return dict(
       name="local_metric_allpairs_state", n=n, num_neighbors=s.num_neighbors,
       radius=s.radius, pairs_per_s=pairs_per_s, pair_flops=pair_flops,
-      achieved_gflops=pairs_per_s * pair_flops / 1e9,
+      achieved_gflops=achieved, head_layers_gflops=layers,
+      fraction_of_head_layers=achieved / layers,
       flops_note=("metric.pair_flops per scored pair (head MLP on "
                   "pre-encoded halves, add + relu included) x n^2 pairs; "
                   "the per-node encoding and top-k are not counted but are "

@@ -225,6 +225,8 @@ def format_table(entries: list[Entry]) -> str:
                f"faiss exact, x{e['ratio_vs_faiss_hnsw']:.3g} faiss HNSW")
     elif "fraction_of_matmul" in e:
       extra = f"fraction_of_matmul={e['fraction_of_matmul']:.3f}"
+      if "fraction_of_head_layers" in e:
+        extra += f", of its own layers {e['fraction_of_head_layers']:.3f}"
       if e.get("speedup_vs_torch") is not None:
         extra += f", x{e['speedup_vs_torch']:.3g} PyTorch"
     elif "greedy_speedup_vs_dijkstra" in e:
