@@ -17,6 +17,8 @@ import scipy.sparse.csgraph
 
 from experiments.configs import benchmark as benchmark_config
 from experiments.configs import nav
+from p2v_jax import local_metric as lm
+from p2v_jax import nets
 from p2v_jax.data.dataset import TrajectoryDataset
 from p2v_jax.eval import planning_cost
 from p2v_jax.paper import graph_timings
@@ -105,8 +107,6 @@ def test_required_fields(entries):
 
 
 def test_head_layers_gflops_runs_the_metric_layers():
-  from p2v_jax import local_metric as lm
-  from p2v_jax import nets
   net, params = nets.init_network(
       lambda rngs: nets.StatePairMetric(2, np.zeros((1, 2)), np.ones((1, 2)),
                                         embed=8, hidden=(16, 16),
