@@ -21,6 +21,7 @@ timing_suite runs these, image_timings' and graph_timings' in order.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -204,6 +205,12 @@ def timed_search(ctx: Context) -> tuple[float, float, float]:
   return first, steady, compile_s
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _apply_module(graphdef: nnx.GraphDef, state: nnx.State,
+                  x: jax.Array) -> jax.Array:
+  return nnx.merge(graphdef, state)(x)
+
+
 def head_layers_gflops(metric: lm.LocalMetric, params, rows: int,
                        repeats: int, seed: int = 0) -> float:
   """GFLOP/s of the state metric's own dense layers on a ready [rows, H]
@@ -215,13 +222,13 @@ def head_layers_gflops(metric: lm.LocalMetric, params, rows: int,
   model = metric.net.bind(params)
   if not isinstance(model, nets.StatePairMetric):
     raise TypeError(f"head_layers_gflops: the state metric's dense head is "
-                     f"timed, got {type(model).__name__}")
+                    f"timed, got {type(model).__name__}")
   head = model.head
   width = int(head.layers[0].in_features)
   inputs = jax.nn.relu(jax.random.normal(jax.random.key(seed), (rows, width)))
   graphdef, state = nnx.split(head)
-  fn = jax.jit(lambda st, x: nnx.merge(graphdef, st)(x))
-  _, steady, _, _ = time_calls(lambda: fn(state, inputs), repeats)
+  _, steady, _, _ = time_calls(lambda: _apply_module(graphdef, state, inputs),
+                               repeats)
   flops = rows * sum(_linear_flops(layer) for layer in head.layers)
   return flops / steady / 1e9
 
