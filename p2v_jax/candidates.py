@@ -1,5 +1,6 @@
 """Graphs over large node sets: nearest-observation candidates, the
-prefilter + rerank search, and covers of a node set.
+prefilter + rerank search, its recall against the exact search, and covers
+of a node set.
 
 `neighbors.search_neighbors` scores all N^2 pairs, which is the paper's
 search and right up to ~10^4 nodes. Past that, each node's candidates are
@@ -81,3 +82,28 @@ def coverage_subset(cand: np.ndarray, scores: np.ndarray, threshold: float,
     if not kept[close[i]].any():
       kept[i] = True
   return np.nonzero(kept[:n])[0]
+
+
+def edge_recall(found_idx: np.ndarray, found_valid: np.ndarray,
+                exact_idx: np.ndarray, exact_valid: np.ndarray) -> float:
+  """Fraction of the exact search's edges (rows given) that `found` has.
+
+  Row r of `found` is compared with row r of `exact` (as many rows as the
+  shorter has); an edge listed twice in a row counts once.
+
+  Args:
+    found_idx, found_valid: [R, K] neighbours found and their mask.
+    exact_idx, exact_valid: [R, K'] the exact search's.
+  """
+  rows = min(len(found_idx), len(exact_idx))
+  edges = []  # (row, node) int64 pairs of the valid slots
+  for idx, valid in ((found_idx, found_valid), (exact_idx, exact_valid)):
+    idx, valid = np.asarray(idx)[:rows], np.asarray(valid, bool)[:rows]
+    row = np.broadcast_to(np.arange(rows)[:, None], idx.shape)
+    edges.append((row[valid].astype(np.int64), idx[valid].astype(np.int64)))
+  nodes = np.concatenate([node for _, node in edges])
+  lo = nodes.min(initial=0)
+  span = nodes.max(initial=0) - lo + 1
+  found, exact = (np.unique(row * span + node - lo) for row, node in edges)
+  hit = np.intersect1d(exact, found, assume_unique=True).size
+  return hit / max(exact.size, 1)

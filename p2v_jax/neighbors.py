@@ -99,12 +99,13 @@ def select_neighbors(scores: jax.Array, query_idx: jax.Array,
   if scores.ndim != 2 or forced.ndim != 2 or query_idx.ndim != 1:
     raise ValueError(f"bad ranks: {scores.shape}, {query_idx.shape}, "
                      f"{forced.shape}")
-  c, n = scores.shape
-  rows = jnp.arange(c)[:, None]
-  scores = scores.at[rows[:, 0], query_idx].set(jnp.inf)
-  forced = jnp.where(forced < 0, n, forced)  # out of range -> dropped
+  # self and forced columns as compares against the column index, not
+  # scatters: one fused pass over [C, N] (~10 % of a chunk on CPU)
+  column = jnp.arange(scores.shape[1])[None]
+  scores = jnp.where(column == query_idx[:, None], jnp.inf, scores)
+  is_forced = jnp.any(column[..., None] == forced[:, None, :], axis=-1)
   priority = jnp.where(scores >= min_score, scores, jnp.inf)
-  priority = priority.at[rows, forced].set(-jnp.inf, mode="drop")
+  priority = jnp.where(is_forced, -jnp.inf, priority)  # -1: matches none
   neg_priority, idx = jax.lax.top_k(-priority, num_neighbors)
   best_first = -neg_priority
   valid = best_first <= radius
@@ -263,17 +264,10 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
   out_valid = np.empty((n, k), bool)
   forced = np.asarray(forced, np.int32)
   last_print = start
-  for lo in range(0, n, chunk_size):
-    rows = np.arange(lo, min(lo + chunk_size, n), dtype=np.int32)
-    pad = chunk_size - len(rows)
-    q = np.pad(rows, (0, pad))
-    f = np.pad(forced[rows], ((0, pad), (0, 0)), constant_values=-1)
-    if mesh is not None:
-      q, f = jax.device_put((q, f), mesh_lib.rows(mesh))
-    # rows on other processes' devices are gathered: every process gets
-    # the whole graph
-    idx, score, valid = distributed.to_host(
-        chunk_fn(params, features, key_valid, q, f))
+
+  def store(rows, result):  # rows on other processes' devices are gathered
+    nonlocal last_print
+    idx, score, valid = distributed.to_host(result)
     m = len(rows)
     out_idx[rows], out_score[rows], out_valid[rows] = (
         idx[:m], score[:m], valid[:m])
@@ -283,6 +277,20 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
       print(f"[neighbors] {rows[-1] + 1}/{n} rows, "
             f"{(rows[-1] + 1) * n / (now - start) / 1e6:.2f} M pairs/s",
             file=sys.stderr, flush=True)
+
+  pending = None  # the chunk in flight: the next is dispatched before its copy
+  for lo in range(0, n, chunk_size):
+    rows = np.arange(lo, min(lo + chunk_size, n), dtype=np.int32)
+    pad = chunk_size - len(rows)
+    q = np.pad(rows, (0, pad))
+    f = np.pad(forced[rows], ((0, pad), (0, 0)), constant_values=-1)
+    if mesh is not None:
+      q, f = jax.device_put((q, f), mesh_lib.rows(mesh))
+    result = chunk_fn(params, features, key_valid, q, f)
+    if pending is not None:
+      store(*pending)
+    pending = rows, result
+  store(*pending)
   return dict(idx=out_idx, score=out_score, valid=out_valid,
               seconds=time.perf_counter() - start)
 
@@ -474,27 +482,3 @@ def _forced_scores(cand: np.ndarray, raw: np.ndarray, forced: np.ndarray,
     out[:, f] = np.where(listed.any(1), found, out[:, f])
   return out
 
-
-def edge_recall(found_idx: np.ndarray, found_valid: np.ndarray,
-                exact_idx: np.ndarray, exact_valid: np.ndarray) -> float:
-  """Fraction of the exact search's edges (rows given) that `found` has.
-
-  Row r of `found` is compared with row r of `exact` (as many rows as the
-  shorter has); an edge listed twice in a row counts once.
-
-  Args:
-    found_idx, found_valid: [R, K] neighbours found and their mask.
-    exact_idx, exact_valid: [R, K'] the exact search's.
-  """
-  rows = min(len(found_idx), len(exact_idx))
-  edges = []  # (row, node) int64 pairs of the valid slots
-  for idx, valid in ((found_idx, found_valid), (exact_idx, exact_valid)):
-    idx, valid = np.asarray(idx)[:rows], np.asarray(valid, bool)[:rows]
-    row = np.broadcast_to(np.arange(rows)[:, None], idx.shape)
-    edges.append((row[valid].astype(np.int64), idx[valid].astype(np.int64)))
-  nodes = np.concatenate([node for _, node in edges])
-  lo = nodes.min(initial=0)
-  span = nodes.max(initial=0) - lo + 1
-  found, exact = (np.unique(row * span + node - lo) for row, node in edges)
-  hit = np.intersect1d(exact, found, assume_unique=True).size
-  return hit / max(exact.size, 1)

@@ -6,7 +6,7 @@ import pytest
 from p2v_jax.data.sources import make_dataset, make_heldout
 from experiments.configs import nav
 from p2v_jax import local_metric as lm_lib
-from p2v_jax import neighbors, nets, pipeline
+from p2v_jax import candidates, neighbors, nets, pipeline
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 
 
@@ -114,7 +114,7 @@ def test_rerank_keeps_forced_and_best_under_radius():
 def test_edge_recall_by_hand():
   found = np.array([[1, 2, 0]]), np.array([[True, True, False]])
   exact = np.array([[1, 3, 2]]), np.array([[True, True, True]])
-  assert neighbors.edge_recall(*found, *exact) == pytest.approx(2 / 3)
+  assert candidates.edge_recall(*found, *exact) == pytest.approx(2 / 3)
 
 
 @pytest.mark.parametrize("obs,needle", [

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from p2v_jax import candidates
 from p2v_jax import graph as graph_lib
 from p2v_jax import local_metric as lm
 from p2v_jax import neighbors
@@ -336,9 +337,9 @@ def test_edge_recall_matches_sets(seed):
     exact = set(ei[ev].tolist())
     total += len(exact)
     hit += len(exact & set(fi[fv].tolist()))
-  assert neighbors.edge_recall(found_idx, found_valid, exact_idx,
+  assert candidates.edge_recall(found_idx, found_valid, exact_idx,
                                exact_valid) == hit / total
-  assert neighbors.edge_recall(found_idx, found_valid, exact_idx,
+  assert candidates.edge_recall(found_idx, found_valid, exact_idx,
                                np.zeros_like(exact_valid)) == 0.0
 
 

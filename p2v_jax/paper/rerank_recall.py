@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from p2v_jax import files
+from p2v_jax import candidates
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import pipeline
 from p2v_jax.data.dataset import TrajectoryDataset
@@ -65,7 +66,7 @@ def run(config, ds: TrajectoryDataset, workdir: str, rows: int,
   exact = nbr_lib.rerank(all_nodes, exact_scores, forced[sample],
                          num_neighbors=c.num_neighbors, radius=c.radius)
   exact_s = time.perf_counter() - start
-  recall = nbr_lib.edge_recall(found["idx"][sample], found["valid"][sample],
+  recall = candidates.edge_recall(found["idx"][sample], found["valid"][sample],
                                exact["idx"], exact["valid"])
   return {"nodes": n, "num_candidates": num_candidates, "rows": rows,
           "pool": pool, "once_per_pair": once_per_pair,
