@@ -290,7 +290,8 @@ def search_neighbors(metric: LocalMetric, params, obs: np.ndarray,
     if pending is not None:
       store(*pending)
     pending = rows, result
-  store(*pending)
+  if pending is not None:
+    store(*pending)
   return dict(idx=out_idx, score=out_score, valid=out_valid,
               seconds=time.perf_counter() - start)
 

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from p2v_jax import files
 from p2v_jax import candidates
+from p2v_jax import files
 from p2v_jax import neighbors as nbr_lib
 from p2v_jax import pipeline
 from p2v_jax.data.dataset import TrajectoryDataset
