@@ -19,6 +19,7 @@ from flax import nnx, struct
 
 from p2v_jax import mesh as mesh_lib
 from p2v_jax import training
+from p2v_jax import xla_options
 from p2v_jax.data import pairs as pairs_lib
 from p2v_jax.nets import Network
 
@@ -294,10 +295,12 @@ def make_train_chunk(metric: LocalMetric,
                                  None, length=steps_per_call)
     return state, _summarize(losses)
 
-  return jax.jit(chunk, donate_argnums=0)
+  return jax.jit(chunk, donate_argnums=0,
+                 compiler_options=xla_options.CONV_PROGRAMS)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",))
+@functools.partial(jax.jit, static_argnames=("metric",),
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def batch_scores(metric: LocalMetric, params, obs_a: jax.Array,
                  obs_b: jax.Array) -> jax.Array:
   """Jitted `metric.scores`: [B, ...] x [B, ...] -> float32 [B].
@@ -346,7 +349,8 @@ def score_encoded_pairs(metric: LocalMetric, params, features: Any,
   return np.concatenate(out) if out else np.zeros((0,), np.float32)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",))
+@functools.partial(jax.jit, static_argnames=("metric",),
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def _combine_batch(metric: LocalMetric, params, query: Any,
                    key: Any) -> jax.Array:
   return metric.combine(params, query, key)

@@ -28,6 +28,7 @@ from p2v_jax import heads
 from p2v_jax import mesh as mesh_lib
 from p2v_jax import objectives
 from p2v_jax import training
+from p2v_jax import xla_options
 from p2v_jax.graph import Graph
 from p2v_jax.nets import Network
 
@@ -352,10 +353,12 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
           length=periods)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
-  return jax.jit(chunk, donate_argnums=0)
+  return jax.jit(chunk, donate_argnums=0,
+                 compiler_options=xla_options.CONV_PROGRAMS)
 
 
-@functools.partial(jax.jit, static_argnames=("net",))
+@functools.partial(jax.jit, static_argnames=("net",),
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def embed_nodes(net: Network, params: Any, obs: jax.Array) -> jax.Array:
   """Jitted Phi of every node, for evaluation: float32 [N, d].
 

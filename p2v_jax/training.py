@@ -20,6 +20,7 @@ import optax
 from flax import nnx, struct
 
 from p2v_jax import mesh as mesh_lib
+from p2v_jax import xla_options
 from p2v_jax.checkpoint import Checkpointer
 from p2v_jax.metric_writer import MetricWriter, Progress
 
@@ -83,7 +84,8 @@ class StepwiseChunk:
   def __init__(self, one_step: Callable, steps_per_call: int,
                summarize: Callable):
     self.steps_per_call = steps_per_call
-    self._step = jax.jit(one_step, donate_argnums=0)
+    self._step = jax.jit(one_step, donate_argnums=0,
+                         compiler_options=xla_options.CONV_PROGRAMS)
     self._summarize = summarize
 
   def compile(self, state, *args) -> StepwiseChunk:

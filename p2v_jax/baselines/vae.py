@@ -28,6 +28,7 @@ from p2v_jax import mesh as mesh_lib
 from p2v_jax import nets
 from p2v_jax import planning
 from p2v_jax import training
+from p2v_jax import xla_options
 from p2v_jax.baselines import base
 from p2v_jax.baselines.vae_nets import ImageVAE, StateVAE, batch_terms, bind
 from p2v_jax.data.dataset import TrajectoryDataset
@@ -116,7 +117,8 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
         length=steps_per_call)
     return state, _summarize(rows)
 
-  return jax.jit(chunk, donate_argnums=0)
+  return jax.jit(chunk, donate_argnums=0,
+                 compiler_options=xla_options.CONV_PROGRAMS)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -389,23 +391,27 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
 
 # Jitted once per network (static): every VaeResult of the same network and
 # shapes reuses the compiled executables.
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0,
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def _encode_mean(net, variables, x):
   return bind(net, variables).encode(x)[0]
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0,
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def _heldout_terms(net, variables, x):
   return jnp.stack(batch_terms(bind(net, variables), x, None), axis=-1)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0,
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def _reconstruct(net, variables, x):
   model = bind(net, variables)
   return model.to_obs(model.decode(model.encode(x)[0]))
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0,
+                   compiler_options=xla_options.CONV_PROGRAMS)
 def _decode(net, variables, z):
   model = bind(net, variables)
   return model.to_obs(model.decode(z))

@@ -1,0 +1,32 @@
+"""Compiler options for the jitted programs that may run convolutions.
+
+XLA:CPU in jaxlib 0.10.2 hands dots, reductions and convolutions to YNNPACK
+by default (the DebugOptions field `xla_cpu_experimental_ynn_fusion_type`).
+For this project's conv nets (3x3 convolutions of 16-128 channels on 4x4 to
+16x16 maps, batches of 64-1 024) XLA's own Eigen convolutions are faster,
+the weight gradients most of all: the image local metric's step takes about
+half the time and the image VAE's about 0.7 (RESULTS.md, "Convolutions off
+YNNPACK").
+
+`CONV_PROGRAMS` keeps the default list without convolutions, so a program
+with no convolution compiles to the same HLO, hence the same bits, with or
+without it (tests/test_xla_options.py checks both halves). Pass it to the
+jits whose function may run a conv net:
+
+  jax.jit(step, compiler_options=xla_options.CONV_PROGRAMS)
+
+Other backends ignore the field.
+"""
+
+from __future__ import annotations
+
+import types
+
+# jaxlib 0.10.2's default list, less LIBRARY_FUSION_TYPE_INDIVIDUAL_CONVOLUTION
+# (compiler_options takes whole lists, not XLA_FLAGS' +/- edits)
+YNN_FUSIONS_WITHOUT_CONVOLUTION = (
+    "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT,LIBRARY_FUSION_TYPE_REDUCE")
+
+CONV_PROGRAMS = types.MappingProxyType({
+    "xla_cpu_experimental_ynn_fusion_type": YNN_FUSIONS_WITHOUT_CONVOLUTION,
+})
