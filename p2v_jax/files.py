@@ -202,11 +202,16 @@ def package_versions() -> dict[str, str]:
 # hash leaves them out.
 MEASURED_META_KEYS = frozenset({"physics_s", "physics_steps_per_s",
                                 "render_s", "render_fps", "render_setup_s"})
+# Where a generator read its inputs (data_gen.navigation's layout file, an
+# absolute path): the same arrays generated from another checkout. The
+# layout itself is hashed (its walls are in `meta`).
+LOCATION_META_KEYS = frozenset({"layout_source"})
 
 
 def _meta_digest_bytes(member: IO[bytes]) -> bytes | None:
-  """A JSON `meta` member as canonical bytes without MEASURED_META_KEYS;
-  None if it is no JSON object (then its raw bytes are hashed)."""
+  """A JSON `meta` member as canonical bytes without MEASURED_META_KEYS and
+  LOCATION_META_KEYS; None if it is no JSON object (then its raw bytes are
+  hashed)."""
   try:
     value = np.lib.format.read_array(member, allow_pickle=False)
     meta = json.loads(str(value[()]))
@@ -214,7 +219,8 @@ def _meta_digest_bytes(member: IO[bytes]) -> bytes | None:
     return None
   if not isinstance(meta, dict):
     return None
-  kept = {k: v for k, v in meta.items() if k not in MEASURED_META_KEYS}
+  left_out = MEASURED_META_KEYS | LOCATION_META_KEYS
+  kept = {k: v for k, v in meta.items() if k not in left_out}
   return json.dumps(kept, sort_keys=True).encode()
 
 
@@ -224,8 +230,9 @@ def npz_content_sha256(path: str | os.PathLike) -> str:
   blocks. Not the zip file's hash: a compressed and a plain save of the
   same arrays (or two zlib builds compressing them) differ in their bytes
   and hash the same here. A JSON `meta` member is hashed as its canonical
-  JSON without the generator's timings (MEASURED_META_KEYS), so two
-  generations of the same arrays hash the same. Raises DataError naming
+  JSON without the generator's timings and the path of its layout file
+  (MEASURED_META_KEYS, LOCATION_META_KEYS), so two generations of the same
+  arrays, in any checkout, hash the same. Raises DataError naming
   a file that is not a zip archive."""
   import hashlib  # pylint: disable=import-outside-toplevel
   from p2v_jax.data.dataset import DataError  # pylint: disable=import-outside-toplevel

@@ -339,8 +339,8 @@ def test_content_hash_follows_the_arrays_not_the_zip(tmp_path):
 
 
 def test_content_hash_leaves_out_the_generators_timings(tmp_path):
-  """Two generations of the same arrays write different timings into
-  `meta`: they hash the same; a changed content key of `meta` does not;
+  """Two generations of the same arrays write different timings (and, from
+  two checkouts, different layout paths) into `meta`: they hash the same; a changed content key of `meta` does not;
   a `meta` that is no JSON object is hashed as its bytes."""
   obs = np.arange(6, dtype=np.uint8).reshape(2, 3)
 
@@ -357,6 +357,12 @@ def test_content_hash_leaves_out_the_generators_timings(tmp_path):
   assert again == first
   assert save("c.npz", seed=1, camera="top", render_s=79.5) != first
   assert save("d.npz", seed=0, camera="top") == first  # timings absent
+  # the same layout read from another checkout's copy of its file
+  placed = save("g.npz", seed=0, camera="top",
+                layout_source="/work/a/data_gen/layouts/c_maze.json")
+  assert placed == first
+  assert save("h.npz", seed=0, camera="top",
+              layout_source="/work/b/data_gen/layouts/c_maze.json") == placed
   files.savez(tmp_path / "e.npz", obs=obs, meta=np.asarray("not json"))
   files.savez(tmp_path / "f.npz", obs=obs, meta=np.asarray("not jsoN"))
   assert (files.npz_content_sha256(tmp_path / "e.npz")
