@@ -38,7 +38,6 @@ from p2v_jax import heads
 from p2v_jax import local_metric as lm_lib
 from p2v_jax import nets
 from p2v_jax import planners as planners_lib
-from p2v_jax import xla_options
 from p2v_jax.agent_hops import (  # noqa: F401  (re-exported: agent.localise_nodes, ...)
     _goal_costs, _localise, _phi, episode_goal_costs, greedy_hop,
     localise_nodes, off_plan_hop)
@@ -322,8 +321,7 @@ class EpisodeDriver:
 @functools.partial(jax.jit, static_argnames=(
     "metric", "phi_net", "controller_net", "prefilter", "lookahead",
     "full_speed", "margin", "reach_score", "waypoint_score", "stay_margin",
-    "planner", "planner_depth", "distance"),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+    "planner", "planner_depth", "distance"))
 def agent_step(metric, phi_net, controller_net, lm_params, phi_params,
                controller_params, graph: Graph, node_obs, node_emb, node_ok,
                obs, goal_obs, goal_nodes, tables, use_plan, cost_to_go=None,

@@ -16,7 +16,6 @@ from p2v_jax import local_metric as lm_lib
 from p2v_jax import nets
 from p2v_jax import plan2vec as p2v_lib
 from p2v_jax import planners as planners_lib
-from p2v_jax import xla_options
 from p2v_jax.graph import Graph
 
 
@@ -76,8 +75,7 @@ def localise_nodes(metric: lm_lib.LocalMetric, lm_params, node_obs,
 
 
 @functools.partial(jax.jit, static_argnames=("metric", "phi_net",
-                                             "prefilter"),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+                                             "prefilter"))
 def _localise(metric, phi_net, lm_params, phi_params, node_obs, node_emb,
               node_ok, obs, *, prefilter):
   return localise_nodes(metric, lm_params, node_obs, node_emb, node_ok, obs,

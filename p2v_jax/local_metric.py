@@ -299,8 +299,7 @@ def make_train_chunk(metric: LocalMetric,
                  compiler_options=xla_options.CONV_PROGRAMS)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("metric",))
 def batch_scores(metric: LocalMetric, params, obs_a: jax.Array,
                  obs_b: jax.Array) -> jax.Array:
   """Jitted `metric.scores`: [B, ...] x [B, ...] -> float32 [B].
@@ -349,8 +348,7 @@ def score_encoded_pairs(metric: LocalMetric, params, features: Any,
   return np.concatenate(out) if out else np.zeros((0,), np.float32)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("metric",))
 def _combine_batch(metric: LocalMetric, params, query: Any,
                    key: Any) -> jax.Array:
   return metric.combine(params, query, key)

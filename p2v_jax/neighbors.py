@@ -21,7 +21,6 @@ import numpy as np
 
 from p2v_jax import distributed
 from p2v_jax import mesh as mesh_lib
-from p2v_jax import xla_options
 from p2v_jax.local_metric import LocalMetric, score_pairs
 
 # Default all-pairs tiling: query rows per chunk, keys per block (any: same bits)
@@ -67,8 +66,7 @@ def _encode_chunks(metric: LocalMetric, params, obs: np.ndarray,
   return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("metric",))
 def _encode_block(metric: LocalMetric, params, obs: jax.Array) -> Any:
   """Jitted `metric.encode` of one chunk [C, ...]: leaves [C, ...]."""
   return metric.encode(params, obs)
@@ -148,8 +146,7 @@ def pad_keys(features: Any, key_block: int) -> tuple[Any, jax.Array]:
   return padded, jnp.arange(n + pad) < n
 
 
-@functools.partial(jax.jit, static_argnames=("metric", "key_block"),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("metric", "key_block"))
 def _nearest_chunk(metric: LocalMetric, params, query: Any, keys: Any,
                    key_valid: jax.Array, *,
                    key_block: int) -> tuple[jax.Array, jax.Array]:
@@ -185,8 +182,7 @@ def nearest_nodes(metric: LocalMetric, params, query_obs: np.ndarray,
 
 @functools.partial(jax.jit, static_argnames=(
     "metric", "num_neighbors", "radius", "key_block", "min_score",
-    "min_neighbors", "fallback_radius"),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+    "min_neighbors", "fallback_radius"))
 def search_chunk(metric: LocalMetric, params, features: tuple[Any, Any],
                  key_valid: jax.Array, query_idx: jax.Array,
                  forced: jax.Array, *, num_neighbors: int, radius: float,

@@ -357,8 +357,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
                  compiler_options=xla_options.CONV_PROGRAMS)
 
 
-@functools.partial(jax.jit, static_argnames=("net",),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("net",))
 def embed_nodes(net: Network, params: Any, obs: jax.Array) -> jax.Array:
   """Jitted Phi of every node, for evaluation: float32 [N, d].
 

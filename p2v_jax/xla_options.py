@@ -1,4 +1,4 @@
-"""Compiler options for the jitted programs that may run convolutions.
+"""Compiler options for the training steps that may run convolutions.
 
 XLA:CPU in jaxlib 0.10.2 hands dots, reductions and convolutions to YNNPACK
 by default (the DebugOptions field `xla_cpu_experimental_ynn_fusion_type`).
@@ -10,11 +10,18 @@ YNNPACK").
 
 `CONV_PROGRAMS` keeps the default list without convolutions, so a program
 with no convolution compiles to the same HLO, hence the same bits, with or
-without it (tests/test_xla_options.py checks both halves). Pass it to the
-jits whose function may run a conv net:
+without it (tests/test_xla_options.py checks both halves). The training
+steps use it (`training.StepwiseChunk`, the scanned chunks of the local
+metric, the VAE and Plan2Vec):
 
   jax.jit(step, compiler_options=xla_options.CONV_PROGRAMS)
 
+Encoding and scoring frames (the neighbour search, evaluation, the agent)
+keep the default. Eigen's result for one frame can depend on the batch it
+is in (measured: the last frame of a 1 000-frame chunk differed from the
+same frame at the end of a 2 000-frame chunk by 9e-8), and a process
+encodes only its own rows, so a two-process run would no longer equal one
+process. A training step's per-device shapes are the same in both.
 Other backends ignore the field.
 """
 

@@ -391,27 +391,23 @@ def train_vae(obs: np.ndarray, *, latent: int = 2, steps: int | None = None,
 
 # Jitted once per network (static): every VaeResult of the same network and
 # shapes reuses the compiled executables.
-@functools.partial(jax.jit, static_argnums=0,
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnums=0)
 def _encode_mean(net, variables, x):
   return bind(net, variables).encode(x)[0]
 
 
-@functools.partial(jax.jit, static_argnums=0,
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnums=0)
 def _heldout_terms(net, variables, x):
   return jnp.stack(batch_terms(bind(net, variables), x, None), axis=-1)
 
 
-@functools.partial(jax.jit, static_argnums=0,
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnums=0)
 def _reconstruct(net, variables, x):
   model = bind(net, variables)
   return model.to_obs(model.decode(model.encode(x)[0]))
 
 
-@functools.partial(jax.jit, static_argnums=0,
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnums=0)
 def _decode(net, variables, z):
   model = bind(net, variables)
   return model.to_obs(model.decode(z))

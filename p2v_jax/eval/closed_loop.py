@@ -41,7 +41,6 @@ from p2v_jax import local_metric as lm_lib
 from p2v_jax import models
 from p2v_jax import planning
 from p2v_jax import plan2vec as p2v_lib
-from p2v_jax import xla_options
 from p2v_jax.data.dataset import DataError, TrajectoryDataset
 from p2v_jax.metric_writer import MetricWriter
 
@@ -143,8 +142,7 @@ def build_agent(config, metric, lm_params, net, params, inputs, graph,
       distance=heads.from_config(config.plan2vec))
 
 
-@functools.partial(jax.jit, static_argnames=("metric",),
-                   compiler_options=xla_options.CONV_PROGRAMS)
+@functools.partial(jax.jit, static_argnames=("metric",))
 def _within_reach(metric, lm_params, obs, goal_obs, reach_score):
   """bool [B]: the metric scores obs [B, D] within reach of goal_obs."""
   return metric.scores(lm_params, obs, goal_obs) <= reach_score
