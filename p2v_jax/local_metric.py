@@ -296,7 +296,7 @@ def make_train_chunk(metric: LocalMetric,
     return state, _summarize(losses)
 
   return jax.jit(chunk, donate_argnums=0,
-                 compiler_options=xla_options.CONV_PROGRAMS)
+                 compiler_options=xla_options.conv_compiler_options())
 
 
 @functools.partial(jax.jit, static_argnames=("metric",))

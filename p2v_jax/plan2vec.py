@@ -354,7 +354,7 @@ def make_train_chunk(net: Network, optimizer: optax.GradientTransformation,
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
   return jax.jit(chunk, donate_argnums=0,
-                 compiler_options=xla_options.CONV_PROGRAMS)
+                 compiler_options=xla_options.conv_compiler_options())
 
 
 @functools.partial(jax.jit, static_argnames=("net",))

@@ -85,7 +85,7 @@ class StepwiseChunk:
                summarize: Callable):
     self.steps_per_call = steps_per_call
     self._step = jax.jit(one_step, donate_argnums=0,
-                         compiler_options=xla_options.CONV_PROGRAMS)
+                         compiler_options=xla_options.conv_compiler_options())
     self._summarize = summarize
 
   def compile(self, state, *args) -> StepwiseChunk:

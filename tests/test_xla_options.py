@@ -83,3 +83,9 @@ def test_the_gradient_of_a_conv_net_keeps_its_dots_on_ynnpack():
       jax.jit(grad, compiler_options=xla_options.CONV_PROGRAMS)(w, d),
       jax.jit(grad)(w, d)):
     np.testing.assert_allclose(ours, theirs, rtol=1e-4)
+
+
+def test_the_option_is_given_on_cpu_only(monkeypatch):
+  assert xla_options.conv_compiler_options() == dict(xla_options.CONV_PROGRAMS)
+  monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+  assert xla_options.conv_compiler_options() == {}

@@ -118,7 +118,7 @@ def make_train_chunk(net: nets.Network, optimizer: optax.GradientTransformation,
     return state, _summarize(rows)
 
   return jax.jit(chunk, donate_argnums=0,
-                 compiler_options=xla_options.CONV_PROGRAMS)
+                 compiler_options=xla_options.conv_compiler_options())
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
