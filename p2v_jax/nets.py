@@ -16,6 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from p2v_jax import initializers
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Network:
@@ -63,7 +65,8 @@ class MLP(nnx.Module):
 
   def __init__(self, sizes: Sequence[int], *, rngs: nnx.Rngs):
     self.layers = nnx.List([
-        nnx.Linear(a, b, rngs=rngs) for a, b in itertools.pairwise(sizes)])
+        initializers.linear(a, b, rngs=rngs)
+        for a, b in itertools.pairwise(sizes)])
 
   def __call__(self, x: jax.Array) -> jax.Array:
     for layer in self.layers[:-1]:
@@ -85,9 +88,10 @@ class StatePairMetric(nnx.Module):
                embed: int = 64, hidden: Sequence[int] = (64, 64, 64),
                rngs: nnx.Rngs):
     self.normalize = Normalizer(mean, std)
-    self.embed = nnx.Linear(obs_dim, embed, rngs=rngs)
-    self.first_query = nnx.Linear(embed, hidden[0], rngs=rngs)
-    self.first_key = nnx.Linear(embed, hidden[0], use_bias=False, rngs=rngs)
+    self.embed = initializers.linear(obs_dim, embed, rngs=rngs)
+    self.first_query = initializers.linear(embed, hidden[0], rngs=rngs)
+    self.first_key = initializers.linear(embed, hidden[0], use_bias=False,
+                                         rngs=rngs)
     self.head = MLP(list(hidden) + [1], rngs=rngs)
 
   def encode(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -172,12 +176,13 @@ class ConvEncoder(nnx.Module):
     c_in = in_channels * block * block
     strides = (1,) + (2,) * (len(channels) - 1)
     self.convs = nnx.List([
-        nnx.Conv(a, b, kernel_size=(3, 3), strides=(s, s), padding="SAME",
-                 rngs=rngs)
+        initializers.conv(a, b, kernel_size=(3, 3), strides=(s, s),
+                          padding="SAME", rngs=rngs)
         for a, b, s in zip((c_in, *channels[:-1]), channels, strides)])
     side = image_size // block // 2 ** (len(channels) - 1)
-    self.dense = nnx.Linear(side * side * channels[-1], dense, rngs=rngs)
-    self.out = nnx.Linear(dense, latent, rngs=rngs)
+    self.dense = initializers.linear(side * side * channels[-1], dense,
+                                     rngs=rngs)
+    self.out = initializers.linear(dense, latent, rngs=rngs)
 
   def __call__(self, obs: jax.Array) -> jax.Array:
     """uint8 [B, 64, 64(, C)] -> float32 [B, latent]."""

@@ -34,6 +34,7 @@ import numpy as np
 import optax
 from flax import nnx
 
+from p2v_jax import initializers
 from p2v_jax import nets
 
 LIKELIHOODS = ("bernoulli", "gaussian")
@@ -85,12 +86,14 @@ class ImageVAE(nnx.Module):
         image_size=side, rngs=rngs)
     self.low = side // 16
     top = channels[-1]
-    self.dense = nnx.Linear(latent, dense, rngs=rngs)
-    self.expand = nnx.Linear(dense, self.low * self.low * top, rngs=rngs)
+    self.dense = initializers.linear(latent, dense, rngs=rngs)
+    self.expand = initializers.linear(dense, self.low * self.low * top,
+                                      rngs=rngs)
     self.up = nnx.List([
-        nnx.Conv(a, 4 * b, kernel_size=(3, 3), padding="SAME", rngs=rngs)
+        initializers.conv(a, 4 * b, kernel_size=(3, 3), padding="SAME",
+                          rngs=rngs)
         for a, b in ((top, channels[1]), (channels[1], channels[0]))])
-    self.out = nnx.Conv(channels[0], 16 * c, kernel_size=(3, 3),
+    self.out = initializers.conv(channels[0], 16 * c, kernel_size=(3, 3),
                         padding="SAME", rngs=rngs)
     if likelihood == "bernoulli":
       clipped = np.clip(mean_image, 1e-3, 1.0 - 1e-3)
