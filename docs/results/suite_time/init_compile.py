@@ -65,8 +65,8 @@ def main(repeats: int = 2) -> None:
   for network in NETWORKS:
     rows = {"flax": [], "ours": []}
     for _ in range(repeats):
-      for which in rows:
-        rows[which].append(run(network, which))
+      for which, found in rows.items():
+        found.append(run(network, which))
     same = len({r["sha256"] for r in rows["flax"] + rows["ours"]}) == 1
     fmt = lambda rs: " / ".join(f"{r['seconds']:.2f}" for r in rs)
     print(f"| {network} | {rows['ours'][0]['leaves']} | {fmt(rows['flax'])} "
