@@ -1,15 +1,17 @@
 r"""Data-parallel stages on a device mesh against one device, same seed.
 
   XLA_FLAGS=--xla_force_host_platform_device_count=4 \
-      python -m experiments.mesh_check --devices=1,4 [--steps=200] [--out=F.json]
+      python -m experiments.mesh_check --devices=1,4 [--steps=200] \
+      [--steps_per_call=50] [--out=F.json]
 
 Each stage runs once per mesh size (p2v_jax/mesh.py; one process, the
 first D devices) from the same seed and the same inputs: the state local
 metric trained on c_maze rollouts; the batched neighbour search with the
 first mesh's trained metric; Plan2Vec value iteration on the first mesh's
 graph; the VAE baseline trained on the same states. Prints (and with
---out writes) per mesh size the chunk losses of
-the trainings and a hash of the neighbour lists, the largest relative
+--out writes) per mesh size the chunk losses of the trainings (and
+Plan2Vec's other logged means: its mean Bellman target and absolute
+residual) and a hash of the neighbour lists, the largest relative
 loss difference against the first mesh size, whether the lists are
 identical, and, end to end, how many neighbour slots differ when each mesh
 searches with its own trained metric (gradients averaged in another order
@@ -47,7 +49,9 @@ _GROUPS = flags.DEFINE_integer(
     "and the VAE's losses must agree too.")
 
 
-PER_CALL = 50  # steps per jitted chunk
+_PER_CALL = flags.DEFINE_integer(
+    "steps_per_call", 50, "Steps per jitted chunk of each training; every "
+    "chunk's logged means are compared.")
 
 
 def train_metric(mesh, ds, config, steps):
@@ -62,13 +66,13 @@ def train_metric(mesh, ds, config, steps):
   tables = pairs_lib.build_pair_tables(ds, ids, c.max_k)
   metric, params = models.build_local_metric(config, ds.obs, config.seed)
   optimizer = optax.adam(c.learning_rate)
-  chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size, PER_CALL,
-                                  config.seed, mesh=mesh,
+  chunk = lm_lib.make_train_chunk(metric, optimizer, c.batch_size,
+                                  _PER_CALL.value, config.seed, mesh=mesh,
                                   mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(lm_lib.init_state(params, optimizer), mesh)
   data = lm_lib.PairData.from_tables(ds.obs, tables, mesh)
   losses = []
-  for _ in range(steps // PER_CALL):
+  for _ in range(steps // _PER_CALL.value):
     state, metrics = chunk(state, data)
     losses.append(float(metrics["local_metric/loss"]))
   return metric, jax.device_get(state.params), losses
@@ -88,8 +92,8 @@ def search(mesh, ds, config, metric, params):
 
 
 def train_phi(mesh, config, inputs, graph, steps):
-  """Plan2Vec's chunk losses and mean Bellman targets (a logged
-  diagnostic) on `mesh`."""
+  """Plan2Vec's logged chunk means on `mesh`: {'loss', 'mean_target' (a
+  diagnostic outside the gradient), 'abs_residual'}, one value a chunk."""
   # pylint: disable=import-outside-toplevel
   from p2v_jax import mesh as mesh_lib
   from p2v_jax import models
@@ -101,17 +105,17 @@ def train_phi(mesh, config, inputs, graph, steps):
       net, optimizer, uniform_batch=p.uniform_batch,
       rollout_agents=p.rollout_agents, rollout_horizon=p.rollout_horizon,
       epsilon=p.epsilon, her_fraction=p.her_fraction,
-      target_tau=p.target_tau, steps_per_call=PER_CALL,
+      target_tau=p.target_tau, steps_per_call=_PER_CALL.value,
       refresh_every=p.refresh_every, seed=config.seed,
       huber_delta=p.huber_delta, mesh=mesh, mesh_groups=_GROUPS.value)
   state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
   obs, graph = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
-  losses, targets = [], []
-  for _ in range(steps // PER_CALL):
+  logged = {"loss": [], "mean_target": [], "abs_residual": []}
+  for _ in range(steps // _PER_CALL.value):
     state, metrics = chunk(state, obs, graph)
-    losses.append(float(metrics["plan2vec/loss"]))
-    targets.append(float(metrics["plan2vec/mean_target"]))
-  return losses, targets
+    for name, values in logged.items():
+      values.append(float(metrics[f"plan2vec/{name}"]))
+  return logged
 
 
 def train_vae(mesh, ds, steps):
@@ -129,8 +133,8 @@ def train_vae(mesh, ds, steps):
     def truncate(self, *args):
       del args
 
-  vae.train_vae(ds.obs, steps=steps, steps_per_call=50, seed=0,
-                writer=Rows(), mesh=mesh, mesh_groups=_GROUPS.value)
+  vae.train_vae(ds.obs, steps=steps, steps_per_call=_PER_CALL.value,
+                seed=0, writer=Rows(), mesh=mesh, mesh_groups=_GROUPS.value)
   return losses
 
 
@@ -177,8 +181,9 @@ def main(argv):
   # end to end: the search with each mesh's own trained metric
   own = [search(m, ds, config, metric, t[1])["idx"]
          for m, t in zip(meshes, trained)]
-  rows = [dict(devices=size, local_metric=t[2], plan2vec=p[0],
-               plan2vec_mean_target=p[1], vae=v,
+  rows = [dict(devices=size, local_metric=t[2], plan2vec=p["loss"],
+               plan2vec_mean_target=p["mean_target"],
+               plan2vec_abs_residual=p["abs_residual"], vae=v,
                neighbors_sha256=_sha(f["idx"]),
                own_metric_neighbors_differ=float(np.mean(o != own[0])))
           for size, t, p, v, f, o in zip(sizes, trained, phi, vaes, found,
@@ -186,7 +191,7 @@ def main(argv):
   base = rows[0]
   worst = {k: max(_relative(r[k], base[k]) for r in rows)
            for k in ("local_metric", "plan2vec", "plan2vec_mean_target",
-                     "vae")}
+                     "plan2vec_abs_residual", "vae")}
   same = all(r["neighbors_sha256"] == base["neighbors_sha256"] for r in rows)
   param_diff = max(
       float(np.max(np.abs(a - b))) for t in trained[1:]
@@ -203,7 +208,8 @@ def main(argv):
     from p2v_jax import files
     files.write_text(_OUT.value, text + "\n")
   required = ["local_metric"] + (
-      ["plan2vec", "plan2vec_mean_target", "vae"] if _GROUPS.value else [])
+      ["plan2vec", "plan2vec_mean_target", "plan2vec_abs_residual", "vae"]
+      if _GROUPS.value else [])
   ok = all(worst[k] <= _TOLERANCE.value for k in required)
   return 0 if ok and same else 1
 

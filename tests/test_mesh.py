@@ -53,14 +53,19 @@ def test_grouped_gradient_is_the_batch_mean_gradient():
 def test_grouped_stages_are_bit_identical_on_four_devices_and_one(tmp_path):
   """With --mesh_groups=4 the local metric's, Plan2Vec's and the VAE's
   trainings give the same bits on a forced 4-device mesh as on one device
-  (without it their bits depend on the mesh size: RESULTS.md)."""
+  (without it their bits depend on the mesh size: RESULTS.md). Every
+  logged Plan2Vec mean is the same float over 10 chunks, the mean Bellman
+  target (a diagnostic outside the gradient) included: its sum took the
+  mesh's order before it was made whole (it then differed at 1e-7 in 5 of
+  10 chunks)."""
   out = tmp_path / "mesh.json"
   env = dict(os.environ,
              XLA_FLAGS="--xla_force_host_platform_device_count=4",
              MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
   proc = subprocess.run(
       [sys.executable, "-m", "experiments.mesh_check", "--devices=1,4",
-       "--steps=100", "--rollouts=40", "--mesh_groups=4", f"--out={out}"],
+       "--steps=100", "--steps_per_call=10", "--rollouts=40",
+       "--mesh_groups=4", f"--out={out}"],
       cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
       check=False)
   assert proc.returncode == 0, proc.stderr[-2000:]
@@ -70,6 +75,8 @@ def test_grouped_stages_are_bit_identical_on_four_devices_and_one(tmp_path):
   assert report["max_relative_loss_difference"]["local_metric"] == 0.0
   assert report["max_relative_loss_difference"]["plan2vec"] == 0.0
   assert report["max_relative_loss_difference"]["plan2vec_mean_target"] == 0.0
+  assert report["max_relative_loss_difference"]["plan2vec_abs_residual"] == 0.0
+  assert all(len(r["plan2vec_mean_target"]) == 10 for r in report["rows"])
   assert report["max_metric_param_difference"] == 0.0
   assert report["identical_neighbors"]
   assert report["max_relative_loss_difference"]["vae"] == 0.0
@@ -153,59 +160,3 @@ def test_grouped_conv_trainings_are_bit_identical_on_two_devices_and_one():
   assert report["odd_shards"] == [odd[:4].tolist(),
                                   np.concatenate([odd[4:], odd[:1]]).tolist()]
   assert report["gathered"] == odd[[6, 0, 3, 4]].tolist()
-
-
-_MEAN_TARGET_CHECK = r"""
-import json
-import jax.numpy as jnp, numpy as np, optax
-from experiments.configs import nav
-from p2v_jax import graph as graph_lib, mesh as mesh_lib, models
-from p2v_jax import plan2vec as p2v_lib
-
-config = nav.get_config("c_maze_state")
-p = config.plan2vec
-rng = np.random.default_rng(0)
-n = 2000
-inputs = rng.uniform(size=(n, 2)).astype(np.float32)
-graph = graph_lib.from_neighbors(
-    rng.integers(0, n, (n, 16)).astype(np.int32),
-    rng.uniform(0.1, 1.0, (n, 16)).astype(np.float32), np.ones((n, 16), bool))
-
-def run(devices):
-  mesh = mesh_lib.data_mesh(devices)
-  net, params = models.build_embedding(config, inputs, 7)
-  optimizer = optax.adam(p.learning_rate)
-  chunk = p2v_lib.make_train_chunk(
-      net, optimizer, uniform_batch=p.uniform_batch,
-      rollout_agents=p.rollout_agents, rollout_horizon=p.rollout_horizon,
-      epsilon=p.epsilon, her_fraction=p.her_fraction,
-      target_tau=p.target_tau, steps_per_call=10, refresh_every=1, seed=0,
-      huber_delta=p.huber_delta, mesh=mesh, mesh_groups=4)
-  state = mesh_lib.replicate(p2v_lib.init_state(params, optimizer), mesh)
-  obs, g = mesh_lib.replicate((jnp.asarray(inputs), graph), mesh)
-  rows = []
-  for _ in range(10):
-    state, metrics = chunk(state, obs, g)
-    rows.append({k: float(v) for k, v in metrics.items()})
-  return rows
-
-one, four = run(1), run(4)
-print(json.dumps({k: sum(a[k] != b[k] for a, b in zip(one, four))
-                  for k in one[0]}))
-"""
-
-
-@pytest.mark.slow
-def test_grouped_plan2vec_logs_the_same_metrics_on_four_devices_and_one():
-  """Every logged Plan2Vec metric, the mean Bellman target (a diagnostic
-  outside the gradient) included, is the same float on 4 devices and 1
-  (the target's sum took the mesh's order before it was made whole)."""
-  env = dict(os.environ,
-             XLA_FLAGS="--xla_force_host_platform_device_count=4")
-  proc = subprocess.run([sys.executable, "-c", _MEAN_TARGET_CHECK], cwd=REPO,
-                        env=env, capture_output=True, text=True, timeout=600,
-                        check=False)
-  assert proc.returncode == 0, proc.stderr[-2000:]
-  differing = json.loads(proc.stdout.strip().splitlines()[-1])
-  assert differing == {"plan2vec/abs_residual": 0, "plan2vec/loss": 0,
-                       "plan2vec/mean_target": 0}
