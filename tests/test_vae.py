@@ -120,3 +120,30 @@ def test_writer_gets_a_row_per_chunk(tmp_path):
                                                      ("vae", 30)]
   assert set(rows[0]) == {"stage", "step", "vae/loss", "vae/recon_loss",
                           "vae/kl"}
+
+
+def test_bernoulli_nll_matches_optax_in_value_and_gradient():
+  import jax
+  import jax.numpy as jnp
+  import optax
+
+  from p2v_jax.baselines import vae_nets
+
+  rng = np.random.default_rng(0)
+  logits = np.concatenate([rng.normal(0.0, 3.0, 500),
+                           [-80.0, -30.0, -1e-7, 0.0, 1e-7, 30.0, 80.0]])
+  target = np.concatenate([rng.uniform(0.0, 1.0, 250),
+                           rng.integers(0, 2, 257).astype(np.float64)])
+  logits, target = (jnp.asarray(a, jnp.float32) for a in (logits, target))
+  ours = vae_nets.bernoulli_nll(logits, target)
+  ref = optax.sigmoid_binary_cross_entropy(logits, target)
+  np.testing.assert_allclose(ours, ref, rtol=1e-6, atol=1e-6)
+
+  def grads(fn):
+    return jax.grad(lambda x, t: jnp.sum(jnp.cos(fn(x, t))),
+                    argnums=(0, 1))(logits, target)
+
+  for got, want in zip(grads(vae_nets.bernoulli_nll),
+                       grads(optax.sigmoid_binary_cross_entropy)):
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+  assert np.all(np.isfinite(grads(vae_nets.bernoulli_nll)[0]))
