@@ -190,7 +190,8 @@ def bernoulli_nll(logits: jax.Array, target: jax.Array) -> jax.Array:
   one exp(-|x|) with the backward pass, whose gradient is the closed form
   sigmoid(x) - t; autodiff of the same expression recomputes the
   transcendentals. Measured on 2 CPU cores: a training step of the 64x64
-  image VAE takes 0.72 of its time with optax's version.
+  image VAE takes 0.72 of its time with optax's version. Being a
+  `jax.custom_vjp`, it differentiates in reverse mode only (grad, vjp).
   """
   return _bernoulli_nll_fwd(logits, target)[0]
 
