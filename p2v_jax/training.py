@@ -16,6 +16,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import nnx, struct
 
@@ -47,12 +48,42 @@ class TrainState:
 def init_state(params: nnx.State, optimizer: optax.GradientTransformation,
                with_target: bool = False) -> TrainState:
   """Step 0: fresh optimiser state; with a target network equal to
-  `params` (a copy, so donating one does not delete the other)."""
+  `params` (a copy, so donating one does not delete the other).
+
+  Where `params` are committed to a device or a replicated sharding (e.g.
+  restored from a checkpoint), the new leaves (the step, optimiser
+  counters) are placed there too: a jitted chunk's outputs are all
+  committed, and a state that mixes committed and uncommitted leaves made
+  the chunk's second call compile again.
+  """
   target = (jax.tree_util.tree_map(jnp.copy, params) if with_target
             else None)
-  return TrainState(params=params, target_params=target,
-                    opt_state=optimizer.init(params),
-                    step=jnp.zeros((), jnp.int32))
+  state = TrainState(params=params, target_params=target,
+                     opt_state=optimizer.init(params),
+                     step=jnp.zeros((), jnp.int32))
+  return _commit_like(state, params)
+
+
+def _commit_like(tree: Any, params: Any) -> Any:
+  """`tree` with its uncommitted arrays placed on the sharding of
+  `params`' first leaf, when that leaf is committed and replicated;
+  otherwise `tree` unchanged."""
+  leaves = [x for x in jax.tree_util.tree_leaves(params)
+            if isinstance(x, jax.Array)]
+  if not leaves or not leaves[0].committed:
+    return tree
+  sharding = leaves[0].sharding
+  if not sharding.is_fully_replicated:
+    return tree
+
+  def place(x):
+    if (isinstance(x, jax.Array) and not x.committed
+        and not jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)):
+      # host data, so that a sharding over several processes takes it
+      return jax.device_put(np.asarray(x), sharding)
+    return x
+
+  return jax.tree_util.tree_map(place, tree)
 
 
 def update_fn(optimizer: optax.GradientTransformation,

@@ -364,6 +364,25 @@ def make_chunk(net, steps_per_call, seed=0, lr=3e-3):
   return chunk, optimizer
 
 
+def test_chunk_does_not_recompile_for_committed_parameters(compile_log):
+  """Parameters restored from a checkpoint are committed arrays; the state
+  built on them must match the chunk's own outputs, or call 2 compiles."""
+  n = 12
+  obs = np.random.default_rng(0).normal(size=(n, 3)).astype(np.float32)
+  net, params = embedding_net(obs, hidden=(8,), latent=4)
+  params = jax.device_put(params, jax.devices()[0])
+  chunk, optimizer = make_chunk(net, steps_per_call=2)
+  state = plan2vec.init_state(params, optimizer)
+  assert all(x.committed for x in jax.tree_util.tree_leaves(state))
+  graph, inputs = line_graph(n), jnp.asarray(obs)
+  with compile_log() as first_call:
+    state, _ = chunk(state, inputs, graph)
+  assert "jit(chunk)" in first_call
+  with compile_log() as second_call:
+    state, _ = chunk(state, inputs, graph)
+  assert "jit(chunk)" not in second_call, second_call
+
+
 def test_plan2vec_learns_a_chain():
   """30 random observations linked only by a chain graph, cost 1 per hop."""
   n = 30
