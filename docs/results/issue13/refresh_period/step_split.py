@@ -114,7 +114,7 @@ variants = {"chunk, refresh_every=1": build_chunk(1),
                 params, inputs)}
 for call in variants.values():
   # compile; twice: with parameters restored from a checkpoint the chunk's
-  # second call compiled again (measured with JAX_LOG_COMPILES=1)
+  # second call compiled again before 7f3e03f (training.init_state)
   jax.block_until_ready(call())
   jax.block_until_ready(call())
 times = {k: [] for k in variants}
