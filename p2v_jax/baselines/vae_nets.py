@@ -188,9 +188,10 @@ def bernoulli_nll(logits: jax.Array, target: jax.Array) -> jax.Array:
   Why hand-written: the image VAE evaluates this on 4096 pixels per image
   per step, and XLA:CPU's exp / log1p are costly. The forward pass shares
   one exp(-|x|) with the backward pass, whose gradient is the closed form
-  sigmoid(x) - t, with no transcendental of its own. Measured on 2 CPU cores: a training step of the 64x64
-  image VAE takes 0.72 of its time with optax's version. Being a
-  `jax.custom_vjp`, it differentiates in reverse mode only (grad, vjp).
+  sigmoid(x) - t, with no transcendental of its own. Measured on 2 CPU
+  cores: a training step of the 64x64 image VAE takes 0.72 of its time
+  with optax's version. Being a `jax.custom_vjp`, it differentiates in
+  reverse mode only (grad, vjp).
   """
   return _bernoulli_nll_fwd(logits, target)[0]
 
