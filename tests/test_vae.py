@@ -3,11 +3,15 @@ no recompiles in encode_all, and loud failures."""
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 import scipy.stats
 
 from p2v_jax.baselines import vae
+from p2v_jax.baselines import vae_nets
 from p2v_jax.metric_writer import MetricWriter
 
 
@@ -123,12 +127,6 @@ def test_writer_gets_a_row_per_chunk(tmp_path):
 
 
 def test_bernoulli_nll_matches_optax_in_value_and_gradient():
-  import jax
-  import jax.numpy as jnp
-  import optax
-
-  from p2v_jax.baselines import vae_nets
-
   rng = np.random.default_rng(0)
   logits = np.concatenate([rng.normal(0.0, 3.0, 500),
                            [-80.0, -30.0, -1e-7, 0.0, 1e-7, 30.0, 80.0]])
