@@ -17,8 +17,10 @@ def per_seed(rows, row, key):
 
 
 def main():
-  rows = json.load(open(os.path.join(HERE, "beyond.json")))
-  seeds = json.load(open(os.path.join(HERE, "beyond_per_seed.json")))
+  with open(os.path.join(HERE, "beyond.json")) as f:
+    rows = json.load(f)
+  with open(os.path.join(HERE, "beyond_per_seed.json")) as f:
+    seeds = json.load(f)
   seeds.sort(key=lambda r: r["seed"])
   print("| head, objective, planner | latent | seeds | success | "
         "feasible-only (per seed) | held-out goals (per seed) | seconds |")
