@@ -113,7 +113,9 @@ def test_default_switch_needs_a_win_on_every_column():
   assert not by[("iqe", "value_iteration", "astar")]["qualifies"]
   assert by[("mrn", "value_iteration", "greedy")]["ratios"]["a"] == 2.5
   assert not by[("mrn", "value_iteration", "greedy")]["qualifies"]
-  assert "Default switch: l2, expectile, greedy" in beyond.markdown(rows)
+  # the claim names the table's columns: a one-column merge says so
+  assert ("Default switch: l2, expectile, greedy wins on every column of "
+          "this table (2: a, b).") in beyond.markdown(rows)
   # without the qualifying rows nothing switches
   rest = [r for r in rows if r["objective"] != "expectile"]
   assert beyond.default_switch(rest)["winner"] is None

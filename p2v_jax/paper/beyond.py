@@ -409,8 +409,10 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                f"column gains >= {SWITCH_POINTS:g} points of feasible-only "
                f"success on each at <= {SWITCH_SECONDS_RATIO:g}x wall time.")
   else:
+    names = switch["columns"]
     out.append("Default switch: " + ", ".join(switch["winner"]) + " wins on "
-               "every column.")
+               f"every column of this table ({len(names)}: "
+               + ", ".join(names) + ").")
   if switch["candidates"]:
     out += ["", "| combination | " + " | ".join(
         f"{c}: gain (ratio)" for c in switch["columns"]) + " |",
