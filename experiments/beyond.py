@@ -11,7 +11,8 @@ Resumable (finished runs are read back); --merge makes one table of
 several folders' finished rows. Writes WORKDIR/beyond.json (rows
 {"column", "head", "objective", "planner", "seeds", "success",
 "feasible_success", "seconds", ...}; today's method is l2 +
-value_iteration + greedy), beyond_per_seed.json and beyond.md.
+value_iteration + greedy), beyond_per_seed.json, beyond.md and beyond.png
+(every combination's gain over today's row per column, a heat map).
 """
 
 import functools

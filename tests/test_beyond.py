@@ -7,6 +7,7 @@ from experiments import beyond as beyond_main
 from experiments.configs import beyond as beyond_configs
 from p2v_jax.data.sources import make_dataset
 from p2v_jax.paper import beyond
+from p2v_jax.plots import beyond_figure
 
 
 def tiny_sweep():
@@ -49,6 +50,7 @@ def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
   assert again == rows
   assert results.stat().st_mtime_ns == stamp  # read back, not rerun
   assert "### c_maze_state_smoke" in (tmp_path / "beyond.md").read_text()
+  assert (tmp_path / "beyond.png").stat().st_size > 0
   # one table from several folders; the verdict against today's row
   merged = beyond.merge(str(tmp_path / "merged"), [str(tmp_path)])
   key = lambda r: (r["head"], r["objective"], r["planner"])
@@ -120,6 +122,30 @@ def test_default_switch_needs_a_win_on_every_column():
   rest = [r for r in rows if r["objective"] != "expectile"]
   assert beyond.default_switch(rest)["winner"] is None
   assert "Default switch: none" in beyond.markdown(rest)
+
+
+def test_gains_keep_partly_measured_combinations_for_the_figure(tmp_path):
+  rows = [_row("a", "l2", "value_iteration", "greedy", 0.50, 100),
+          _row("b", "l2", "value_iteration", "greedy", 0.20, 100),
+          _row("a", "l2", "expectile", "greedy", 0.60, 150),
+          _row("b", "l2", "expectile", "greedy", 0.16, 300),
+          _row("a", "l1", "value_iteration", "greedy", 0.99, 100),
+          _row("b", "l1", "value_iteration", "greedy", 0.99, 100,
+               seeds=(0, 1))]
+  columns, cells = beyond.gains(rows)
+  assert columns == ["a", "b"]
+  assert cells[("l2", "expectile", "greedy")] == {
+      "a": {"gain": 10.0, "ratio": 1.5}, "b": {"gain": -4.0, "ratio": 3.0}}
+  # measured on one column only (b's row has other seeds): kept, no b cell
+  assert cells[("l1", "value_iteration", "greedy")] == {
+      "a": {"gain": 49.0, "ratio": 1.0}}
+  assert beyond.TODAY not in cells
+  assert beyond.qualifies(cells[("l2", "expectile", "greedy")]["a"])
+  assert not beyond.qualifies(cells[("l2", "expectile", "greedy")]["b"])
+  path = beyond_figure.plot_beyond(str(tmp_path / "b.png"), columns,
+                                   {"a": 0.5, "b": 0.2}, cells, 5.0, 2.0)
+  with open(path, "rb") as f:
+    assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
 def test_every_column_builds_its_config():

@@ -34,6 +34,7 @@ from p2v_jax import files
 from p2v_jax import pipeline
 from p2v_jax.paper import beyond_executed
 from p2v_jax.paper import seed_sweeps
+from p2v_jax.plots import beyond_figure
 
 # name -> (experiments/configs module, its get_config arg, overrides, the
 # results key scored as success)
@@ -215,7 +216,8 @@ def run_beyond(sweep: ml_collections.ConfigDict, workdir: str,
   """Every column x seed x (head, objective) x planner of `sweep`
   (experiments/configs/beyond.py), then the latent sweep of the best
   combination; writes WORKDIR/beyond.json (rows, see `aggregate`),
-  WORKDIR/beyond_per_seed.json and WORKDIR/beyond.md, and returns the rows.
+  WORKDIR/beyond_per_seed.json, WORKDIR/beyond.md and WORKDIR/beyond.png
+  (the gains as a heat map, plots/beyond_figure.py), and returns the rows.
   """
   per_seed = []
   default_latent = {}
@@ -306,6 +308,12 @@ def _write(workdir: str, per_seed: list[dict[str, Any]]) -> None:
   files.write_json(os.path.join(workdir, "beyond_per_seed.json"), per_seed)
   files.write_json(os.path.join(workdir, "beyond.json"), rows)
   files.write_text(os.path.join(workdir, "beyond.md"), markdown(rows))
+  columns, cells = gains(rows)
+  if columns:
+    today = {r["column"]: r["feasible_success"] for r in rows if r["today"]}
+    beyond_figure.plot_beyond(os.path.join(workdir, "beyond.png"), columns,
+                              today, cells, SWITCH_POINTS,
+                              SWITCH_SECONDS_RATIO)
 
 
 def _fmt(v: float) -> str:
@@ -347,6 +355,34 @@ SWITCH_POINTS = 5.0  # the issue's bar: feasible-only gain on every column
 SWITCH_SECONDS_RATIO = 2.0  # at most this times today's wall time
 
 
+def gains(rows: list[dict[str, Any]]) -> tuple[list[str], dict]:
+  """Every (head, objective, planner) against today's row, column by column.
+
+  Only rows at today's latent and seeds are compared. Returns (columns, the
+  columns with a today's row in table order; {combination: {column:
+  {"gain": points of feasible-only success over today, "ratio": wall time
+  over today's}}}), today's own combination left out; a combination not
+  measured on a column has no entry for it."""
+  today = {r["column"]: r for r in rows if r["today"]}
+  cells: dict[tuple, dict[str, dict[str, float]]] = {}
+  for r in rows:
+    t = today.get(r["column"])
+    combo = (r["head"], r["objective"], r["planner"])
+    if (t is None or combo == TODAY or r["latent"] != t["latent"]
+        or sorted(r["seeds"]) != sorted(t["seeds"])):
+      continue
+    cells.setdefault(combo, {})[r["column"]] = dict(
+        gain=round(100 * (r["feasible_success"] - t["feasible_success"]), 1),
+        ratio=round(r["seconds"] / t["seconds"], 2))
+  return list(today), cells
+
+
+def qualifies(cell: dict[str, float]) -> bool:
+  """Whether one column's gain clears the switch bar."""
+  return (cell["gain"] >= SWITCH_POINTS
+          and cell["ratio"] <= SWITCH_SECONDS_RATIO)
+
+
 def default_switch(rows: list[dict[str, Any]]) -> dict[str, Any]:
   """Whether one (head, objective, planner) wins on every column.
 
@@ -357,30 +393,16 @@ def default_switch(rows: list[dict[str, Any]]) -> dict[str, Any]:
   "candidates": [{"combination", "gains", "ratios", "qualifies"}, ...]}
   (candidates: combinations measured on every column, best mean gain
   first)."""
-  today = {r["column"]: r for r in rows if r["today"]}
-  columns = list(today)
-  measured: dict[tuple, dict[str, dict[str, Any]]] = {}
-  for r in rows:
-    t = today.get(r["column"])
-    if (t is None or r["latent"] != t["latent"]
-        or sorted(r["seeds"]) != sorted(t["seeds"])):
-      continue
-    measured.setdefault((r["head"], r["objective"], r["planner"]),
-                        {})[r["column"]] = r
+  columns, cells = gains(rows)
   candidates = []
-  for combo, by_column in measured.items():
-    if len(by_column) != len(columns) or combo == TODAY:
+  for combo, by_column in cells.items():
+    if len(by_column) != len(columns):
       continue
-    gains = {c: round(100 * (by_column[c]["feasible_success"]
-                             - today[c]["feasible_success"]), 1)
-             for c in columns}
-    ratios = {c: round(by_column[c]["seconds"] / today[c]["seconds"], 2)
-              for c in columns}
     candidates.append(dict(
-        combination=list(combo), gains=gains, ratios=ratios,
-        qualifies=all(gains[c] >= SWITCH_POINTS
-                      and ratios[c] <= SWITCH_SECONDS_RATIO
-                      for c in columns)))
+        combination=list(combo),
+        gains={c: by_column[c]["gain"] for c in columns},
+        ratios={c: by_column[c]["ratio"] for c in columns},
+        qualifies=all(qualifies(by_column[c]) for c in columns)))
   candidates.sort(key=lambda c: -float(np.mean(list(c["gains"].values()))))
   winners = [c for c in candidates if c["qualifies"]]
   return dict(winner=tuple(winners[0]["combination"]) if winners else None,
