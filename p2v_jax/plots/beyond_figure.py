@@ -68,6 +68,6 @@ def plot_beyond(path: str, columns: list[str], today: dict[str, float],
       "(points; wall-time ratio)\n"
       f"framed: >= {points:g} points at <= {ratio:g}x its time; "
       "grey: not measured", fontsize=8)
-  bar = fig.colorbar(image, ax=ax, shrink=min(0.8, 4.0 / max(len(combos), 1)))
+  bar = fig.colorbar(image, ax=ax, shrink=min(0.8, max(0.45, 4.0 / max(len(combos), 1))))
   bar.set_label("gain (points)", fontsize=7)
   return canvas.save(fig, path)
