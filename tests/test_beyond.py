@@ -134,16 +134,16 @@ def test_gains_keep_partly_measured_combinations_for_the_figure(tmp_path):
                seeds=(0, 1))]
   columns, cells = beyond.gains(rows)
   assert columns == ["a", "b"]
+  # +10 at 1.5x clears the bar; -4 at 3x does not
   assert cells[("l2", "expectile", "greedy")] == {
-      "a": {"gain": 10.0, "ratio": 1.5}, "b": {"gain": -4.0, "ratio": 3.0}}
+      "a": {"gain": 10.0, "ratio": 1.5, "qualifies": True},
+      "b": {"gain": -4.0, "ratio": 3.0, "qualifies": False}}
   # measured on one column only (b's row has other seeds): kept, no b cell
   assert cells[("l1", "value_iteration", "greedy")] == {
-      "a": {"gain": 49.0, "ratio": 1.0}}
+      "a": {"gain": 49.0, "ratio": 1.0, "qualifies": True}}
   assert beyond.TODAY not in cells
-  assert beyond.qualifies(cells[("l2", "expectile", "greedy")]["a"])
-  assert not beyond.qualifies(cells[("l2", "expectile", "greedy")]["b"])
   path = beyond_figure.plot_beyond(str(tmp_path / "b.png"), columns,
-                                   {"a": 0.5, "b": 0.2}, cells, 5.0, 2.0)
+                                   {"a": 0.5, "b": 0.2}, cells, "the bar")
   with open(path, "rb") as f:
     assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 

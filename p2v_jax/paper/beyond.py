@@ -311,9 +311,9 @@ def _write(workdir: str, per_seed: list[dict[str, Any]]) -> None:
   columns, cells = gains(rows)
   if columns:
     today = {r["column"]: r["feasible_success"] for r in rows if r["today"]}
-    beyond_figure.plot_beyond(os.path.join(workdir, "beyond.png"), columns,
-                              today, cells, SWITCH_POINTS,
-                              SWITCH_SECONDS_RATIO)
+    beyond_figure.plot_beyond(
+        os.path.join(workdir, "beyond.png"), columns, today, cells,
+        f">= {SWITCH_POINTS:g} points at <= {SWITCH_SECONDS_RATIO:g}x its time")
 
 
 def _fmt(v: float) -> str:
@@ -361,8 +361,9 @@ def gains(rows: list[dict[str, Any]]) -> tuple[list[str], dict]:
   Only rows at today's latent and seeds are compared. Returns (columns, the
   columns with a today's row in table order; {combination: {column:
   {"gain": points of feasible-only success over today, "ratio": wall time
-  over today's}}}), today's own combination left out; a combination not
-  measured on a column has no entry for it."""
+  over today's, "qualifies": the gain clears the switch bar there}}}),
+  today's own combination left out; a combination not measured on a column
+  has no entry for it."""
   today = {r["column"]: r for r in rows if r["today"]}
   cells: dict[tuple, dict[str, dict[str, float]]] = {}
   for r in rows:
@@ -371,16 +372,12 @@ def gains(rows: list[dict[str, Any]]) -> tuple[list[str], dict]:
     if (t is None or combo == TODAY or r["latent"] != t["latent"]
         or sorted(r["seeds"]) != sorted(t["seeds"])):
       continue
+    gain = round(100 * (r["feasible_success"] - t["feasible_success"]), 1)
+    ratio = round(r["seconds"] / t["seconds"], 2)
     cells.setdefault(combo, {})[r["column"]] = dict(
-        gain=round(100 * (r["feasible_success"] - t["feasible_success"]), 1),
-        ratio=round(r["seconds"] / t["seconds"], 2))
+        gain=gain, ratio=ratio, qualifies=bool(
+            gain >= SWITCH_POINTS and ratio <= SWITCH_SECONDS_RATIO))
   return list(today), cells
-
-
-def qualifies(cell: dict[str, float]) -> bool:
-  """Whether one column's gain clears the switch bar."""
-  return (cell["gain"] >= SWITCH_POINTS
-          and cell["ratio"] <= SWITCH_SECONDS_RATIO)
 
 
 def default_switch(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -402,7 +399,7 @@ def default_switch(rows: list[dict[str, Any]]) -> dict[str, Any]:
         combination=list(combo),
         gains={c: by_column[c]["gain"] for c in columns},
         ratios={c: by_column[c]["ratio"] for c in columns},
-        qualifies=all(qualifies(by_column[c]) for c in columns)))
+        qualifies=all(by_column[c]["qualifies"] for c in columns)))
   candidates.sort(key=lambda c: -float(np.mean(list(c["gains"].values()))))
   winners = [c for c in candidates if c["qualifies"]]
   return dict(winner=tuple(winners[0]["combination"]) if winners else None,

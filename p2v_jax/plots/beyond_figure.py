@@ -18,7 +18,7 @@ _CLIP_POINTS = 30.0  # colour saturates here; the cell's text has the value
 
 def plot_beyond(path: str, columns: list[str], today: dict[str, float],
                 cells: dict[tuple[str, str, str], dict[str, dict]],
-                points: float, ratio: float) -> str:
+                bar: str) -> str:
   """Writes a heat map of gains to `path` (PNG) and returns the path.
 
   Args:
@@ -27,9 +27,9 @@ def plot_beyond(path: str, columns: list[str], today: dict[str, float],
     today: column -> today's feasible-only success.
     cells: (head, objective, planner) -> {column: {"gain": points of
       feasible-only success over today's row, "ratio": wall time over
-      today's}}; a column a combination was not measured on is left out.
-    points, ratio: the switch bar (a cell qualifies at gain >= points and
-      ratio <= ratio); those cells are framed.
+      today's, "qualifies": it clears the switch bar (the cell is framed)}};
+      a column a combination was not measured on is left out.
+    bar: the switch bar in words, for the title.
   """
   combos = sorted(cells, key=lambda c: (
       -float(np.mean([v["gain"] for v in cells[c].values()])), c))
@@ -55,7 +55,7 @@ def plot_beyond(path: str, columns: list[str], today: dict[str, float],
       ax.text(j, i, f"{cell['gain']:+.1f}  ({cell['ratio']:.2f}×)",
               ha="center", va="center", fontsize=6.5,
               color="white" if strong else "black")
-      if cell["gain"] >= points and cell["ratio"] <= ratio:
+      if cell["qualifies"]:
         ax.add_patch(Rectangle((j - 0.48, i - 0.45), 0.96, 0.9, fill=False,
                                edgecolor="black", linewidth=1.4))
   ax.set_xticks(range(len(columns)),
@@ -66,8 +66,7 @@ def plot_beyond(path: str, columns: list[str], today: dict[str, float],
   ax.set_title(
       "feasible-only success over today's l2, value_iteration, greedy "
       "(points; wall-time ratio)\n"
-      f"framed: >= {points:g} points at <= {ratio:g}x its time; "
-      "grey: not measured", fontsize=8)
+      f"framed: {bar}; grey: not measured", fontsize=8)
   bar = fig.colorbar(image, ax=ax, shrink=min(0.8, max(0.45, 4.0 / max(len(combos), 1))))
   bar.set_label("gain (points)", fontsize=7)
   return canvas.save(fig, path)
