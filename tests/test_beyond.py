@@ -62,6 +62,9 @@ def test_beyond_writes_one_row_per_combination_and_resumes(tmp_path):
       100 * (best - today[0]["feasible_success"]), 1)
   with pytest.raises(ValueError, match="missing"):
     beyond.merge(str(tmp_path / "m2"), [str(tmp_path / "nothing")])
+  # a folder given twice would count each run twice in the means
+  with pytest.raises(ValueError, match="the same run as"):
+    beyond.merge(str(tmp_path / "m3"), [str(tmp_path), str(tmp_path)])
 
 
 def test_bad_beyond_input_is_refused(tmp_path):

@@ -273,8 +273,10 @@ def merge(workdir: str, sources: list[str]) -> list[dict[str, Any]]:
   """One table from finished (or partly finished) beyond folders: every
   finished run under SOURCE/<column>/seed<k>/ read back (its results.json
   and its base's timings.json) and written to WORKDIR as by `run_beyond`;
-  nothing is run."""
+  nothing is run. A run found twice (the same column, seed, head, objective
+  and latent) is refused: its rows would count twice in the means."""
   per_seed = []
+  seen: dict[tuple, str] = {}  # a run's key -> its results.json
   for source in sources:
     if not os.path.isdir(source):
       raise ValueError(f"{source}: missing (not a beyond folder)")
@@ -292,11 +294,16 @@ def merge(workdir: str, sources: list[str]) -> list[dict[str, Any]]:
           if run == "base" or not os.path.exists(path):
             continue
           results = files.read_json(path)
-          c = results["config"]
-          per_seed.extend(rows_of(
-              results, column, c["seed"], c["plan2vec"]["head"],
-              c["plan2vec"]["objective"], base_seconds,
-              c["plan2vec"]["latent"]))
+          seed, phi = results["config"]["seed"], results["config"]["plan2vec"]
+          key = (column, seed, phi["head"], phi["objective"], phi["latent"])
+          if key in seen:
+            raise ValueError(
+                f"{path}: the same run as {seen[key]} (column, seed, head, "
+                "objective, latent); merge each run once")
+          seen[key] = path
+          per_seed.extend(rows_of(results, column, seed, phi["head"],
+                                  phi["objective"], base_seconds,
+                                  phi["latent"]))
   if not per_seed:
     raise ValueError(f"no finished beyond run under {sources}")
   _write(workdir, per_seed)
