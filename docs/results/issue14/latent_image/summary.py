@@ -1,6 +1,7 @@
 """A beyond folder's table from its beyond.json (made by experiments.beyond
 --merge): per row, success, feasible-only and held-out-goal success with
 their per-seed values, and seconds. DIR defaults to this file's folder.
+A folder of several columns gets a column cell first.
 
   python docs/results/issue14/latent_image/summary.py [DIR] > DIR/summary.md
 """
@@ -8,11 +9,11 @@ import json
 import os
 import sys
 
+KEY = ("column", "head", "objective", "planner", "latent")
+
 
 def per_seed(rows, row, key):
-  values = [r[key] for r in rows if r["head"] == row["head"]
-            and r["objective"] == row["objective"]
-            and r["planner"] == row["planner"] and r["latent"] == row["latent"]]
+  values = [r[key] for r in rows if all(r[k] == row[k] for k in KEY)]
   return " / ".join("–" if v is None else f"{v:.3f}" for v in values)
 
 
@@ -22,15 +23,19 @@ def main(folder):
   with open(os.path.join(folder, "beyond_per_seed.json")) as f:
     seeds = json.load(f)
   seeds.sort(key=lambda r: r["seed"])
-  print("| head, objective, planner | latent | seeds | success | "
+  several = len({r["column"] for r in rows}) > 1
+  first = "| column " if several else ""
+  print(first + "| head, objective, planner | latent | seeds | success | "
         "feasible-only (per seed) | held-out goals (per seed) | seconds |")
-  print("|---|---|---|---|---|---|---|")
-  for row in sorted(rows, key=lambda r: (r["objective"], r["head"],
-                                         r["planner"], r["latent"])):
+  print("|---" * (8 if several else 7) + "|")
+  for row in sorted(rows, key=lambda r: (r["column"], r["objective"],
+                                         r["head"], r["planner"],
+                                         r["latent"])):
     heldout = row["heldout_success"]
     heldout = "–" if heldout is None else (
         f"{heldout:.3f} ({per_seed(seeds, row, 'heldout_success')})")
-    print(f"| {row['head']}, {row['objective']}, {row['planner']} | "
+    column = f"| {row['column']} " if several else ""
+    print(f"{column}| {row['head']}, {row['objective']}, {row['planner']} | "
           f"{row['latent']} | {len(row['seeds'])} | {row['success']:.3f} | "
           f"{row['feasible_success']:.3f} "
           f"({per_seed(seeds, row, 'feasible_success')}) | {heldout} | "
