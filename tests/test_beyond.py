@@ -151,6 +151,19 @@ def test_gains_keep_partly_measured_combinations_for_the_figure(tmp_path):
     assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_table_of_today_alone_writes_no_figure(tmp_path):
+  today = dict(column="a", head="l2", objective="value_iteration",
+               planner="greedy", latent=64, seed=0, success=0.5,
+               feasible_success=0.5, feasible_hop_fraction=1.0,
+               path_ratio=1.0, heldout_success=None, seconds=10.0,
+               triangle_violation_rate=0.0, asymmetry=0.0)
+  beyond._write(str(tmp_path), [today])
+  assert (tmp_path / "beyond.md").exists()
+  assert not (tmp_path / "beyond.png").exists()
+  beyond._write(str(tmp_path), [today, dict(today, planner="astar")])
+  assert (tmp_path / "beyond.png").exists()
+
+
 def test_every_column_builds_its_config():
   for column in beyond.COLUMNS:
     config = beyond.column_config(beyond_main.get_config, column, 1,

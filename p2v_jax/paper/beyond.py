@@ -316,7 +316,7 @@ def _write(workdir: str, per_seed: list[dict[str, Any]]) -> None:
   files.write_json(os.path.join(workdir, "beyond.json"), rows)
   files.write_text(os.path.join(workdir, "beyond.md"), markdown(rows))
   columns, cells = gains(rows)
-  if columns:
+  if cells:  # something to compare with today's row
     today = {r["column"]: r["feasible_success"] for r in rows if r["today"]}
     beyond_figure.plot_beyond(
         os.path.join(workdir, "beyond.png"), columns, today, cells,
